@@ -1,0 +1,3 @@
+# Reference node parameters (pamplate_control reference).
+reference:
+  ros__parameters: {}

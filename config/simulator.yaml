@@ -1,0 +1,3 @@
+# Simulator node parameters (pamplate_sim simulator). Plant physics: config/plant.yaml.
+simulator:
+  ros__parameters: {}

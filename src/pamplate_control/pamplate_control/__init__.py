@@ -1,0 +1,1 @@
+"""pamplate control: LQR design, state estimation, references and their nodes."""

@@ -1,0 +1,27 @@
+from setuptools import find_packages, setup
+
+package_name = "pamplate_control"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        # The workspace's config/ is the one source of these files.
+        ("share/" + package_name + "/config", ["../../config/controller.yaml", "../../config/reference.yaml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="pamplate maintainers",
+    maintainer_email="maintainers@pamplate.org",
+    description="LQR design, Kalman state estimator, reference trajectories and their nodes.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "controller = pamplate_control.controller_node:main",
+            "reference = pamplate_control.reference_node:main",
+        ],
+    },
+)

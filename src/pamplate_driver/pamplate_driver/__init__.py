@@ -1,0 +1,1 @@
+"""pamplate driver: serial protocol, Arduino bridge node and calibration."""

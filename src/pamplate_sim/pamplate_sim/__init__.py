@@ -1,0 +1,1 @@
+"""pamplate simulator: nonlinear plant model, sensor models and the simulator node."""

@@ -1,0 +1,87 @@
+"""Start the project's executables the way ``ros2 run`` does, and stop them by pid.
+
+``ros2 run PKG EXE`` looks the package prefix up in the ament index and executes
+``<prefix>/lib/PKG/EXE``; the tests do exactly that (the ros2 CLI is not
+installable from PyPI), so a test that passes here also passes for ``ros2 run``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+
+_domains = itertools.count()
+
+
+def executable(package: str, name: str) -> Path:
+    return Path(get_package_prefix(package)) / "lib" / package / name
+
+
+def share(package: str) -> Path:
+    return Path(get_package_share_directory(package))
+
+
+def isolated_env(domain_id: int | None = None, **extra: str) -> dict[str, str]:
+    """The environment with DDS held to loopback and a ROS domain of its own."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else next_domain())
+    env["PYTHONUNBUFFERED"] = "1"
+    env.update(extra)
+    return env
+
+
+def next_domain() -> int:
+    """A domain id per test graph: the session's base, counted up, within 1..100."""
+    base = int(os.environ.get("ROS_DOMAIN_ID", "1"))
+    return (base - 1 + next(_domains)) % 100 + 1
+
+
+def start(package: str, name: str, *args: str, env: dict[str, str], log: Path | None = None) -> subprocess.Popen:
+    """Start ``lib/<package>/<name>`` in its own process group; output to ``log``."""
+    out = open(log, "wb") if log else subprocess.DEVNULL
+    try:
+        return subprocess.Popen(
+            [str(executable(package, name)), *args],
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    finally:
+        if log:
+            out.close()
+
+
+def stop(process: subprocess.Popen, timeout: float = 10.0) -> int:
+    """SIGINT (as Ctrl-C), then SIGKILL after ``timeout``; returns the exit code."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    return process.returncode
+
+
+def wait_for(condition, timeout: float, interval: float = 0.05, spin=None) -> bool:
+    """Poll ``condition()`` (spinning ``spin`` between polls) until true or timeout."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if spin is not None:
+            spin(interval)
+        else:
+            time.sleep(interval)
+        if condition():
+            return True
+    return condition()
