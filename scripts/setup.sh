@@ -56,6 +56,7 @@ if [[ ! -x $venv/bin/python || "$(cat "$venv/.pamplate-deps" 2>/dev/null)" != "$
     # (/opt/python/cpXYZ-cpXYZ/...), which CMake rejects: point them at this venv.
     "$venv/bin/python" "$root/scripts/fix_wheel_cmake_paths.py" "$venv"
   fi
+  touch "$venv/COLCON_IGNORE"   # a colcon build from a parent workspace must not crawl the venv
   echo "$deps_hash" >"$venv/.pamplate-deps"
   rm -f "$root/install/.pamplate-built"
 fi
@@ -63,6 +64,7 @@ fi
 stamp="$root/install/.pamplate-built"
 if [[ ! -f $stamp || "$(cat "$stamp")" != "$deps_hash" || -n "$(find src -newer "$stamp" -print -quit)" ]]; then
   say "colcon build"
+  mkdir -p "$root/log"
   (
     set +u
     if [[ $mode == system ]]; then source "$system_ros"; fi
