@@ -1,3 +1,38 @@
 # Controller node parameters (pamplate_control controller). Plant physics: config/plant.yaml.
+# docs/control.md explains the design and every value below.
 controller:
-  ros__parameters: {}
+  ros__parameters:
+    rate: 200.0                  # [Hz] control loop; the LQR is designed for 1/rate
+    feedforward: true            # reference state and input from the trajectory's derivatives
+    # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are
+    # strong (1 V off neutral is 2.2 MPa/s of pressure slew), so a small voltage budget
+    # keeps the plate loop near 30 rad/s: fast enough, quiet, and tolerant of delays.
+    bryson:
+      position: 0.04             # [m] ball position error
+      velocity: 0.2              # [m/s] ball velocity error
+      angle: 0.1                 # [rad] plate angle
+      angular_rate: 2.0          # [rad/s] plate angular rate
+      pressure_difference: 2.0e+5  # [Pa] muscle-pair pressure difference
+      voltage: 0.3               # [V] valve voltage off neutral
+    # Explicit weights instead of Bryson's rule (10 / 2 diagonal or 100 / 4 row-major values):
+    # lqr:
+    #   q: [400.0, 25.0, 400.0, 25.0, 400.0, 4.0, 400.0, 4.0, 1.0e-10, 1.0e-10]
+    #   r: [0.25, 0.25]
+    estimator:
+      touch_position: 5.0e-4     # [m] touchscreen noise per sample (1 ADC count = 0.35 mm)
+      gyro_rate: 2.0e-3          # [rad/s] gyro noise per sample, residual bias included
+      accelerometer: 0.05        # [m/s^2] accelerometer noise per sample
+      ball_acceleration: 0.2     # [m/s^2/sqrt(Hz)] unmodelled ball acceleration
+      plate_angular_acceleration: 0.5  # [rad/s^2/sqrt(Hz)] unmodelled plate torque
+      pressure_rate: 3.0e+3      # [Pa/s/sqrt(Hz)] unmodelled valve/muscle dynamics
+      initial_position: 0.2      # [m] std of the estimate at a (re)start
+      initial_velocity: 0.5      # [m/s]
+      initial_angle: 0.1         # [rad]
+      initial_angular_rate: 1.0  # [rad/s]
+      initial_pressure_difference: 1.0e+5  # [Pa]
+      imu_delay: 0.0038          # [s] MPU6050 DLPF at 42 Hz: 1/(2 pi 42 Hz)
+    failsafe:
+      touchscreen_timeout: 0.05  # [s] 10 touchscreen cycles
+      imu_timeout: 0.05          # [s] 10 IMU samples
+      warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
+      reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives

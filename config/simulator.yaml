@@ -1,3 +1,37 @@
 # Simulator node parameters (pamplate_sim simulator). Plant physics: config/plant.yaml.
+# Sensor values follow the rig: a 17-inch 4-wire touchscreen read by the Mega's 10-bit
+# ADC, and an MPU6050 (+-250 deg/s, +-2 g, DLPF ~42 Hz). docs/simulation.md explains each.
 simulator:
-  ros__parameters: {}
+  ros__parameters:
+    # 1.0: wall-clock real time, stamps are wall time. Any other value publishes /clock
+    # and stamps with simulated time: 0.0 as fast as possible, e.g. 5.0 five times real time.
+    real_time_factor: 1.0
+    integration_step: 1.0e-3     # [s] fixed RK4 step (at most 1 ms)
+    command_timeout: 0.1         # [s] a valve command is held this long, then valves neutral
+    diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages
+    seed: -1                     # noise seed; -1 draws a fresh one
+    initial_x: 0.0               # [m] ball position after start-up and sim/reset
+    initial_y: 0.0               # [m]
+    touchscreen:
+      rate: 200.0                # [Hz] read cycles (X, then Y, then pressure)
+      x_to_y_delay: 1.0e-3       # [s] X sample to Y sample
+      adc_max_counts: 1023       # [counts] 10-bit ADC
+      x_offset_counts: 0.0       # [counts] reading error at the centre (0: calibrated)
+      y_offset_counts: 0.0       # [counts]
+      x_gain: 1.0                # [-] scale error (1: calibrated)
+      y_gain: 1.0                # [-]
+      noise_counts: 1.5          # [counts] std of one ADC sample (before the median)
+      median_samples: 5          # [-] the firmware takes the median of 5
+      pressure_counts: 600.0     # [counts] pressure reading with the ball on the screen
+      pressure_noise_counts: 10.0  # [counts]
+      touch_threshold_counts: 100.0  # [counts] above this the firmware reports a touch
+    imu:
+      rate: 200.0                # [Hz]
+      gyro_lsb_per_dps: 131.0    # [LSB/(deg/s)] +-250 deg/s range
+      accel_lsb_per_g: 16384.0   # [LSB/g] +-2 g range
+      lowpass_cutoff: 42.0       # [Hz] DLPF setting 3
+      gyro_noise_std: 7.0e-4     # [rad/s] 0.005 deg/s/sqrt(Hz) over the DLPF bandwidth
+      accel_noise_std: 0.03      # [m/s^2] 400 ug/sqrt(Hz) over the DLPF bandwidth
+      gyro_bias: [0.0017, -0.0017, 0.0]   # [rad/s] residual after the start-up calibration (0.1 deg/s)
+      accel_bias: [0.0, 0.0, 0.0]         # [m/s^2]
+      mount_position: [0.0, 0.0, 0.0]     # [m] from the pivot, plate frame (mounted at the pivot)

@@ -16,6 +16,13 @@ EXECUTABLES = {
     ("pamplate_sim", "simulator"): "simulator",
     ("pamplate_control", "controller"): "controller",
     ("pamplate_control", "reference"): "reference",
+    ("pamplate_bringup", "recorder"): "recorder",
+    ("pamplate_bringup", "launch"): None,
+    ("pamplate_bringup", "report"): None,
+    ("pamplate_bringup", "experiments"): None,
+    ("pamplate_driver", "driver"): "driver",
+    ("pamplate_driver", "emulated_arduino"): None,
+    ("pamplate_driver", "calibrate"): None,
 }
 
 PACKAGES = ("pamplate_sim", "pamplate_control", "pamplate_driver", "pamplate_bringup")

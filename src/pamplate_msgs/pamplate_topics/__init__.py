@@ -57,6 +57,9 @@ STATE_TRUE = Topic("state/true", PlateState, RELIABLE)
 CONTROLLER_STATUS = Topic("controller/status", ControllerStatus, RELIABLE)
 DIAGNOSTICS = Topic("/diagnostics", DiagnosticArray, RELIABLE)
 CLOCK = Topic("/clock", Clock, RELIABLE)
+#: What the launcher did to the experiment (place the ball, push it, change a parameter):
+#: one status per event, name = the kind, values = its arguments, stamp = when.
+EXPERIMENT_EVENT = Topic("experiment/event", DiagnosticArray, RELIABLE)
 
 #: Everything an experiment records.
 ALL = (
@@ -68,6 +71,7 @@ ALL = (
     STATE_TRUE,
     CONTROLLER_STATUS,
     DIAGNOSTICS,
+    EXPERIMENT_EVENT,
 )
 
 #: Services of the simulator (the hardware has no such hand of God).

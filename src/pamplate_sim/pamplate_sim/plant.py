@@ -8,10 +8,12 @@ departs from the paper's printed equations, is in ``docs/model.md``; in short:
   ball position ``x`` and the plate angle ``theta_x`` (paper q1, q3) with the plate
   inertia ``m_p w^2 / 12``; axis y has ``y``, ``theta_y`` (q2, q4) and
   ``m_p l^2 / 12``. A positive angle raises the + edge, so the ball rolls to -x.
-* Per axis, from the Lagrangian of Eqs. 1-16 (ball spin taken as xdot / r, Eq. 9)::
+* Per axis, from the Lagrangian of Eqs. 1-16, with the ball's absolute spin
+  ``xdot / r - thdot`` (rolling without slip on a turning plate; the paper's Eq. 9
+  drops ``thdot``), ``m_e = m_b + J_b/r^2`` and ``c = m_b r + J_b/r``::
 
-    (m_b + J_b/r^2) xdd - m_b r thdd - m_b x thd^2 + m_b g sin(th) = 0
-    (J_p + m_b r^2 + m_b x^2) thdd - m_b r xdd + 2 m_b x xd thd
+    m_e xdd - c thdd - m_b x thd^2 + m_b g sin(th) = 0
+    (J_p + J_b + m_b r^2 + m_b x^2) thdd - c xdd + 2 m_b x xd thd
         + m_b g (x cos(th) - r sin(th)) = T
 
   The paper's Eq. 17 prints ``m_b r q3_dot`` where the Lagrangian gives the angular
@@ -33,8 +35,9 @@ leading shape, which is what the batch simulator uses.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -62,26 +65,31 @@ AXIS_X = (0, 1, 4, 5, 8)
 AXIS_Y = (2, 3, 6, 7, 9)
 
 
+def _doc(unit: str, description: str) -> dict[str, str]:
+    """Field metadata: the unit and description that ROS parameter descriptors show."""
+    return {"unit": unit, "description": description}
+
+
 @dataclass(frozen=True)
 class PlantParams:
     """Physical parameters; field names are the keys under ``plant:`` in the YAML."""
 
-    ball_mass: float  # m_b [kg]
-    ball_radius: float  # r [m]
-    plate_mass: float  # m_p [kg]
-    plate_width: float  # w [m], along x
-    plate_length: float  # l [m], along y
-    gravity: float  # g [m/s^2]
-    muscle_diameter: float  # D_0 [m]
-    braid_angle: float  # alpha_0 [rad]
-    initial_contraction: float  # epsilon_0 [-]
-    lever_arm: float  # L [m]
-    valve_gain: float  # K_v [Pa/V]
-    valve_time_constant: float  # tau_v [s]
-    valve_neutral_voltage: float  # [V]
-    valve_min_voltage: float  # [V]
-    valve_max_voltage: float  # [V]
-    pressure_difference_limit: float  # [Pa]
+    ball_mass: float = field(metadata=_doc("kg", "m_b, mass of the (solid steel) ball"))
+    ball_radius: float = field(metadata=_doc("m", "r, radius of the ball"))
+    plate_mass: float = field(metadata=_doc("kg", "m_p, mass of the plate (with touchscreen and frame)"))
+    plate_width: float = field(metadata=_doc("m", "w, plate size along x (beam x: J_p = m_p w^2/12)"))
+    plate_length: float = field(metadata=_doc("m", "l, plate size along y (beam y: J_p = m_p l^2/12)"))
+    gravity: float = field(metadata=_doc("m/s^2", "g, acceleration due to gravity"))
+    muscle_diameter: float = field(metadata=_doc("m", "D_0, nominal inner diameter of a muscle"))
+    braid_angle: float = field(metadata=_doc("rad", "alpha_0, initial braid angle of the muscle, below pi/2"))
+    initial_contraction: float = field(metadata=_doc("-", "epsilon_0, initial contraction ratio, below 1"))
+    lever_arm: float = field(metadata=_doc("m", "L, distance from the plate's pivot to the muscle attachment"))
+    valve_gain: float = field(metadata=_doc("Pa/V", "K_v, steady-state pressure difference per volt off neutral"))
+    valve_time_constant: float = field(metadata=_doc("s", "tau_v, time constant of the valve-muscle pressure lag"))
+    valve_neutral_voltage: float = field(metadata=_doc("V", "valve input with the spool centred"))
+    valve_min_voltage: float = field(metadata=_doc("V", "lowest valve input; lower commands are clipped"))
+    valve_max_voltage: float = field(metadata=_doc("V", "highest valve input; higher commands are clipped"))
+    pressure_difference_limit: float = field(metadata=_doc("Pa", "largest |p_A - p_B| (supply pressure)"))
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -125,27 +133,40 @@ class PlantParams:
 
     # Derived quantities -----------------------------------------------------------
 
-    @property
+    # Derived quantities (cached: the batch simulator evaluates them every step) -------
+
+    @cached_property
     def ball_inertia(self) -> float:
         """J_b = 2/5 m_b r^2 [kg m^2], solid sphere."""
         return 0.4 * self.ball_mass * self.ball_radius**2
 
-    @property
+    @cached_property
+    def ball_effective_mass(self) -> float:
+        """m_b + J_b / r^2 [kg]: the ball's inertia to rolling along the plate."""
+        return self.ball_mass + self.ball_inertia / self.ball_radius**2
+
+    @cached_property
+    def ball_coupling(self) -> float:
+        """m_b r + J_b / r [kg m]: ball-plate coupling of the accelerations."""
+        return self.ball_mass * self.ball_radius + self.ball_inertia / self.ball_radius
+
+    @cached_property
     def plate_inertia_x(self) -> float:
         """Plate inertia of beam x (about the axis that tilts it along x) [kg m^2]."""
         return self.plate_mass * self.plate_width**2 / 12.0
 
-    @property
+    @cached_property
     def plate_inertia_y(self) -> float:
+        """Plate inertia of beam y [kg m^2]."""
         return self.plate_mass * self.plate_length**2 / 12.0
 
-    @property
+    @cached_property
     def muscle_force_factor(self) -> float:
         """3 (1-eps0)^2 / tan^2(alpha0) - 1 / sin^2(alpha0) [-] (Tondu-Lopez)."""
         a0 = np.asarray(self.braid_angle)
         return 3.0 * (1.0 - self.initial_contraction) ** 2 / np.tan(a0) ** 2 - 1.0 / np.sin(a0) ** 2
 
-    @property
+    @cached_property
     def torque_gain(self) -> float:
         """K in T = K (p_A - p_B) [N m / Pa], the same for both pairs."""
         return math.pi / 4.0 * self.lever_arm * self.muscle_diameter**2 * self.muscle_force_factor
@@ -158,10 +179,22 @@ class PlantParams:
             self.valve_max_voltage - self.valve_neutral_voltage,
         )
 
-    def stacked(self, others: list[PlantParams]) -> PlantParams:
+    @property
+    def size(self) -> int | None:
+        """Number of plants when the fields are arrays (batch), None for one plant."""
+        shape = np.shape(self.ball_mass)
+        return shape[0] if shape else None
+
+    def stacked(self, others: Sequence[PlantParams]) -> PlantParams:
         """Parameters of ``[self, *others]`` as arrays, for the batch simulator."""
-        every = [self, *others]
-        return PlantParams(**{f.name: np.array([getattr(p, f.name) for p in every]) for f in fields(self)})
+        return stack_params([self, *others])
+
+
+def stack_params(every: Sequence[PlantParams]) -> PlantParams:
+    """One PlantParams whose fields are arrays over ``every`` (validated as a whole)."""
+    if not every:
+        raise ValueError("need at least one PlantParams to stack")
+    return PlantParams(**{f.name: np.array([getattr(p, f.name) for p in every]) for f in fields(PlantParams)})
 
 
 def load_plant_params(path: str | Path) -> PlantParams:
@@ -178,64 +211,121 @@ def load_plant_params(path: str | Path) -> PlantParams:
         raise ValueError(f"{path}: {error}") from None
 
 
+@dataclass(frozen=True)
+class _Constants:
+    """Parameters as arrays for the axis-first layout of :func:`derivatives_axis_first` (see _constants)."""
+
+    ball_mass: np.ndarray
+    ball_radius: np.ndarray
+    ball_weight: np.ndarray  # m_b g
+    m11: np.ndarray  # m_e
+    m12: np.ndarray  # -c
+    m22_centred: np.ndarray  # (J_px, J_py) + J_b + m_b r^2, shape (2, *param_shape)
+    torque_gain: np.ndarray
+    pressure_limit: np.ndarray
+    valve_gain: np.ndarray
+    valve_time_constant: np.ndarray
+    valve_neutral: np.ndarray
+    valve_min: np.ndarray
+    valve_max: np.ndarray
+
+
+def _constants(p: PlantParams) -> _Constants:
+    """Constants of ``p``, computed once per PlantParams (the batch hot path)."""
+    cached = p.__dict__.get("_constants")
+    if cached is None:
+        mb, r = np.asarray(p.ball_mass, dtype=float), np.asarray(p.ball_radius, dtype=float)
+        inertia = np.stack([np.asarray(p.plate_inertia_x), np.asarray(p.plate_inertia_y)])
+        cached = _Constants(
+            ball_mass=mb,
+            ball_radius=r,
+            ball_weight=mb * p.gravity,
+            m11=np.asarray(p.ball_effective_mass),
+            m12=-np.asarray(p.ball_coupling),
+            m22_centred=inertia + p.ball_inertia + mb * r**2,
+            torque_gain=np.asarray(p.torque_gain),
+            pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
+            valve_gain=np.asarray(p.valve_gain, dtype=float),
+            valve_time_constant=np.asarray(p.valve_time_constant, dtype=float),
+            valve_neutral=np.asarray(p.valve_neutral_voltage, dtype=float),
+            valve_min=np.asarray(p.valve_min_voltage, dtype=float),
+            valve_max=np.asarray(p.valve_max_voltage, dtype=float),
+        )
+        p.__dict__["_constants"] = cached  # frozen dataclass: cache the way cached_property does
+    return cached
+
+
 def clip_voltage(u: np.ndarray, params: PlantParams) -> np.ndarray:
-    """Valve input voltages clipped to the valve's range [V]."""
-    return np.clip(u, params.valve_min_voltage, params.valve_max_voltage)
+    """Valve input voltages (..., 2) clipped to the valve's range [V]."""
+    c = _constants(params)
+    return np.moveaxis(np.clip(np.moveaxis(np.asarray(u, dtype=float), -1, 0), c.valve_min, c.valve_max), 0, -1)
 
 
-def _axis_accelerations(pos, vel, ang, rate, torque, plate_inertia, p: PlantParams):
-    """Solve the axis's 2x2 mass matrix for (ball acceleration, plate angular acceleration)."""
-    mb, r, g = p.ball_mass, p.ball_radius, p.gravity
-    m11 = mb + p.ball_inertia / r**2
-    m12 = -mb * r
-    m22 = plate_inertia + mb * r**2 + mb * pos**2
-    f1 = mb * pos * rate**2 - mb * g * np.sin(ang)
-    f2 = torque - 2.0 * mb * pos * vel * rate - mb * g * (pos * np.cos(ang) - r * np.sin(ang))
-    det = m11 * m22 - m12 * m12
-    return (m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det
-
-
-def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
-    """d(dp)/dt of the valve lag, stopped at the pressure-difference limit [Pa/s]."""
-    u = clip_voltage(u, p)
-    rate = (p.valve_gain * (u - p.valve_neutral_voltage) - dp) / p.valve_time_constant
-    limit = p.pressure_difference_limit
-    held = ((dp >= limit) & (rate > 0)) | ((dp <= -limit) & (rate < 0))
+def _pressure_rate(dp: np.ndarray, u: np.ndarray, c: _Constants) -> np.ndarray:
+    """d(dp)/dt, axis first: dp and u of shape (2, ...)."""
+    u = np.clip(u, c.valve_min, c.valve_max)
+    rate = (c.valve_gain * (u - c.valve_neutral) - dp) / c.valve_time_constant
+    held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
     return np.where(held, 0.0, rate)
 
 
-def derivatives(state: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
-    """Time derivative of the nonlinear state; ``u`` are the two valve voltages [V]."""
-    s = np.asarray(state, dtype=float)
-    u = np.asarray(u, dtype=float)
-    out = np.empty(np.broadcast_shapes(s.shape, u.shape[:-1] + (STATE_SIZE,)))
-    dp = s[..., 8:10]
-    torque = p.torque_gain * np.clip(dp, -p.pressure_difference_limit, p.pressure_difference_limit)
-    for k, (inertia, (i_pos, i_vel, i_ang, i_rate, _)) in enumerate(
-        ((p.plate_inertia_x, AXIS_X), (p.plate_inertia_y, AXIS_Y))
-    ):
-        acc, ang_acc = _axis_accelerations(
-            s[..., i_pos], s[..., i_vel], s[..., i_ang], s[..., i_rate], torque[..., k], inertia, p
-        )
-        out[..., i_pos] = s[..., i_vel]
-        out[..., i_vel] = acc
-        out[..., i_ang] = s[..., i_rate]
-        out[..., i_rate] = ang_acc
-    out[..., 8:10] = pressure_rate(dp, u, p)
+def _axis_first(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Broadcast the leading shapes of ``a`` (..., n) and ``b`` (..., m), then move the last axis first."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    a, b = np.broadcast_to(a, lead + a.shape[-1:]), np.broadcast_to(b, lead + b.shape[-1:])
+    return np.moveaxis(a, -1, 0), np.moveaxis(b, -1, 0)
+
+
+def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
+    """d(dp)/dt (..., 2) of the valve lag, stopped at the pressure-difference limit [Pa/s]."""
+    return np.moveaxis(_pressure_rate(*_axis_first(dp, u), _constants(p)), 0, -1)
+
+
+def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
+    """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...).
+
+    Both axes at once: ``s[0:4:2]`` is (x, y), ``s[1:4:2]`` their rates, ``s[4:8:2]``
+    (theta_x, theta_y), ``s[5:8:2]`` their rates, ``s[8:10]`` (dp_x, dp_y). With
+    ``s`` C-contiguous every operand is contiguous, which is what makes N plants fast.
+    """
+    c = _constants(p)
+    pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
+    m22_centred = c.m22_centred.reshape((2,) + (1,) * (s.ndim - 1 - np.ndim(p.ball_mass)) + np.shape(p.ball_mass))
+    torque = c.torque_gain * np.clip(dp, -c.pressure_limit, c.pressure_limit)
+    sin_ang = np.sin(ang)
+    mb_pos = c.ball_mass * pos
+    # Each axis's 2x2 mass matrix [[m11, m12], [m12, m22]] [xdd, thdd] = [f1, f2], solved.
+    m22 = m22_centred + mb_pos * pos
+    f1 = mb_pos * rate**2 - c.ball_weight * sin_ang
+    f2 = torque - 2.0 * mb_pos * vel * rate - c.ball_weight * (pos * np.cos(ang) - c.ball_radius * sin_ang)
+    det = c.m11 * m22 - c.m12 * c.m12
+    out = np.empty((STATE_SIZE,) + np.broadcast_shapes(s.shape[1:], u.shape[1:]))
+    out[0:4:2] = vel
+    out[1:4:2] = (m22 * f1 - c.m12 * f2) / det
+    out[4:8:2] = rate
+    out[5:8:2] = (c.m11 * f2 - c.m12 * f1) / det
+    out[8:10] = _pressure_rate(dp, u, c)
     return out
 
 
+def derivatives(state: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
+    """Time derivative (..., 10) of the nonlinear state; ``u`` (..., 2) are the valve voltages [V]."""
+    return np.moveaxis(derivatives_axis_first(*_axis_first(state, u), p), 0, -1)
+
+
 def total_energy(state: np.ndarray, p: PlantParams) -> np.ndarray:
-    """Kinetic plus potential energy of plate and ball [J] (Eqs. 5, 7, 15)."""
+    """Kinetic plus potential energy of plate and ball [J] (Eqs. 5, 7, 15, ball spin corrected)."""
     s = np.asarray(state, dtype=float)
     mb, r, g = p.ball_mass, p.ball_radius, p.gravity
     energy = 0.0
     for inertia, (i_pos, i_vel, i_ang, i_rate, _) in ((p.plate_inertia_x, AXIS_X), (p.plate_inertia_y, AXIS_Y)):
         pos, vel, ang, rate = s[..., i_pos], s[..., i_vel], s[..., i_ang], s[..., i_rate]
-        kinetic = 0.5 * inertia * rate**2 + 0.5 * (mb + p.ball_inertia / r**2) * vel**2
-        kinetic = kinetic + 0.5 * mb * ((r**2 + pos**2) * rate**2 - 2.0 * r * vel * rate)
+        plate = 0.5 * inertia * rate**2
+        ball_translation = 0.5 * mb * (vel**2 - 2.0 * r * vel * rate + (r**2 + pos**2) * rate**2)
+        ball_spin = 0.5 * p.ball_inertia * (vel / r - rate) ** 2
         potential = mb * g * (pos * np.sin(ang) + r * np.cos(ang))
-        energy = energy + kinetic + potential
+        energy = energy + plate + ball_translation + ball_spin + potential
     return energy
 
 
@@ -249,9 +339,11 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
     """Continuous-time (A, B) at the level, centred equilibrium.
 
     Input is the valve voltage off neutral [V]. ``simplified=True`` is the paper's
-    Eq. 22 (ball dynamics neglected in the plate equation, m_b << m_p); the default
-    solves the full linearized Eq. 21 (its third line should read ``- m_b r q1_ddot``),
-    which is the exact Jacobian of :func:`derivatives`.
+    Eq. 22 (ball dynamics neglected in the plate equation, m_b << m_p, and its ``p_3``
+    read as ``q_3``) with the ball-spin correction: ``xdd = r thdd - 5/7 g th``, where
+    the paper's Eq. 9 gives ``5/7 r thdd``. The default solves the full linearized
+    Eq. 21 (its third line should read ``- m_b r q1_ddot``; the spin correction adds
+    ``J_b``), which is the exact Jacobian of :func:`derivatives`.
     """
     mb, r, g = p.ball_mass, p.ball_radius, p.gravity
     a = np.zeros((STATE_SIZE, STATE_SIZE))
@@ -262,12 +354,17 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
         a[i_pos, i_vel] = 1.0
         a[i_ang, i_rate] = 1.0
         if simplified:
-            # Eq. 22: thdd = K dp / J_p; xdd = 5/7 (r thdd - g th).
+            # thdd = K dp / J_p; the ball equation divided by m_e = 7/5 m_b.
             a[i_rate, i_dp] = p.torque_gain / inertia
-            a[i_vel, i_ang] = -5.0 / 7.0 * g
-            a[i_vel, i_dp] = 5.0 / 7.0 * r * p.torque_gain / inertia
+            a[i_vel, i_ang] = -mb * g / p.ball_effective_mass
+            a[i_vel, i_dp] = p.ball_coupling / p.ball_effective_mass * p.torque_gain / inertia
         else:
-            m = np.array([[mb + p.ball_inertia / r**2, -mb * r], [-mb * r, inertia + mb * r**2]])
+            m = np.array(
+                [
+                    [p.ball_effective_mass, -p.ball_coupling],
+                    [-p.ball_coupling, inertia + p.ball_inertia + mb * r**2],
+                ]
+            )
             # Right-hand side, linear in (pos, ang, dp): f1 = -mb g ang; f2 = K dp - mb g (pos - r ang).
             rhs = np.array([[0.0, -mb * g, 0.0], [-mb * g, mb * g * r, p.torque_gain]])
             acc = np.linalg.solve(m, rhs)

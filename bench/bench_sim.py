@@ -1,0 +1,185 @@
+#!/usr/bin/env python3
+"""Simulator benchmark: integration cost, batch throughput, the node's rates and speed.
+
+Run from the workspace with the environment set up (``source scripts/env.sh``):
+
+    python bench/bench_sim.py            # everything (about a minute)
+    python bench/bench_sim.py --no-node  # the pure-Python parts only
+
+Target (issue 3): the batch API at N = 1000 simulates at least 1000 plant-seconds per
+wall-second. Tables are printed in Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import control
+import numpy as np
+from scipy.integrate import solve_ivp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from pamplate_sim.batch import BatchPlant, run_closed_loop  # noqa: E402
+from pamplate_sim.plant import STATE_SIZE, derivatives, linear_model, load_plant_params  # noqa: E402
+
+PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
+TARGET_N1000 = 1000.0  # plant-seconds per wall-second
+
+
+def lqr_law():
+    a, b = linear_model(PARAMS)
+    gain, _, _ = control.lqr(a, b, np.diag([1e3, 1, 1e3, 1, 10, 0.1, 10, 0.1, 0, 0]), np.eye(2))
+
+    def law(t, states):
+        return PARAMS.valve_neutral_voltage - states @ gain.T
+
+    return law
+
+
+def best_of(runs: int, work) -> float:
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def single_plant_table() -> None:
+    x0 = np.array([0.05, 0.0, -0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    u = np.full(2, PARAMS.valve_neutral_voltage)
+    duration = 1.0
+    rows = []
+
+    def rk4():
+        BatchPlant(PARAMS, x0[None], dt=1e-3).advance(u[None], duration)
+
+    rows.append(("BatchPlant RK4, h = 1 ms (N = 1)", best_of(3, rk4)))
+    for method, rtol in (("RK45", 1e-6), ("DOP853", 1e-10)):
+        def ivp(method=method, rtol=rtol):
+            solve_ivp(lambda t, s: derivatives(s, u, PARAMS), (0, duration), x0, method=method, rtol=rtol,
+                      atol=rtol * 1e-3)
+
+        rows.append((f"scipy solve_ivp {method}, rtol {rtol:g}", best_of(3, ivp)))
+    print("\n### Single plant: integration cost per simulated second\n")
+    print("| integrator | wall ms per simulated s |\n| --- | ---: |")
+    for name, seconds in rows:
+        print(f"| {name} | {seconds / duration * 1e3:.1f} |")
+
+
+def accuracy_table() -> None:
+    x0 = np.array([0.03, -0.05, -0.02, 0.04, 0.01, -0.05, -0.01, 0.05, 2e3, -1e3])
+    u = np.array([4.95, 5.08])
+    exact = solve_ivp(lambda t, s: derivatives(s, u, PARAMS), (0, 0.2), x0, method="DOP853", rtol=1e-12,
+                      atol=1e-14).y[:, -1]
+    print("\n### RK4 accuracy against solve_ivp (DOP853, rtol 1e-12), 0.2 s of open-loop motion\n")
+    print("| step | max position error [m] | max angle error [rad] | max dp error [Pa] |")
+    print("| ---: | ---: | ---: | ---: |")
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        plant = BatchPlant(PARAMS, x0[None], dt=dt)
+        plant.advance(u[None], 0.2)
+        error = np.abs(plant.state[0] - exact)
+        print(f"| {dt * 1e3:g} ms | {error[[0, 2]].max():.2e} | {error[[4, 6]].max():.2e} | {error[8:].max():.2e} |")
+
+
+def batch_table() -> None:
+    law = lqr_law()
+    rng = np.random.default_rng(0)
+    duration = 2.0
+    print("\n### Batch API: closed loop (LQR at 200 Hz, RK4 1 ms), 2 simulated s\n")
+    print("| N | wall s | plant-seconds per wall-second | target |")
+    print("| ---: | ---: | ---: | --- |")
+    for n in (1, 100, 1000):
+        x0 = np.zeros((n, STATE_SIZE))
+        x0[:, [0, 2]] = rng.uniform(-0.1, 0.1, (n, 2))
+        seconds = best_of(2, lambda x0=x0: run_closed_loop(PARAMS, x0, law, duration, 5e-3))
+        rate = n * duration / seconds
+        target = f">= {TARGET_N1000:g}: {'met' if rate >= TARGET_N1000 else 'MISSED'}" if n == 1000 else ""
+        print(f"| {n} | {seconds:.2f} | {rate:,.0f} | {target} |")
+
+
+def node_table(seconds: float) -> None:
+    import pamplate_topics as topics
+    import rclpy
+    from ros_processes import isolated_env, start, stop
+
+    def stamp(t):
+        return t.sec + t.nanosec * 1e-9
+
+    print(f"\n### Simulator node ({seconds:g} s wall per mode)\n")
+    print("| mode | touchscreen msgs/s | IMU msgs/s | stamp period median / p99 [ms] | "
+          "real-time factor | simulated s per CPU s | CPU use |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for label, factor in (("real time (1.0)", "1.0"), ("as fast as possible (0.0)", "0.0")):
+        domain = 90 + int(factor == "0.0")
+        env = isolated_env(domain)
+        process = start("pamplate_sim", "simulator", "--ros-args", "-p", f"real_time_factor:={factor}", env=env)
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain)
+        node = rclpy.create_node("bench_probe", context=context)
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        touches, imus, clocks = [], [], []
+        node.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, touches.append, topics.SENSOR)
+        node.create_subscription(topics.IMU.type, topics.IMU.name, imus.append, topics.SENSOR)
+        node.create_subscription(topics.CLOCK.type, topics.CLOCK.name, clocks.append, topics.CLOCK.qos)
+        try:
+            deadline = time.monotonic() + 30
+            while len(imus) < 20 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.01)
+            touches.clear()
+            imus.clear()
+            clocks.clear()
+            pid = _python_pid(process.pid)
+            cpu0, wall0 = _cpu(pid), time.monotonic()
+            while time.monotonic() < wall0 + seconds:
+                executor.spin_once(timeout_sec=0.005)
+            wall, cpu = time.monotonic() - wall0, _cpu(pid) - cpu0
+            stamps = np.array([stamp(m.header.stamp) for m in imus])
+            periods = np.diff(stamps) * 1e3
+            simulated = stamps[-1] - stamps[0]
+            print(f"| {label} | {len(touches) / wall:.0f} | {len(imus) / wall:.0f} | "
+                  f"{np.median(periods):.2f} / {np.percentile(periods, 99):.2f} | {simulated / wall:.2f} | "
+                  f"{simulated / cpu:.2f} | {cpu / wall:.0%} |")
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+            stop(process)
+    print("\n(Best-effort subscriptions: in fast mode the probe cannot take every message, so its")
+    print("message rates are lower bounds; the real-time factor comes from the IMU stamps.)")
+
+
+def _python_pid(pid: int) -> int:
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return int(children[0]) if children else pid
+
+
+def _cpu(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--no-node", action="store_true", help="skip the simulator-node measurements")
+    parser.add_argument("--node-seconds", type=float, default=5.0, help="wall seconds per node mode")
+    args = parser.parse_args()
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
+    single_plant_table()
+    accuracy_table()
+    batch_table()
+    if not args.no_node:
+        node_table(args.node_seconds)
+
+
+if __name__ == "__main__":
+    main()

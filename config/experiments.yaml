@@ -1,0 +1,54 @@
+# Experiment scenarios: `ros2 run pamplate_bringup launch --scenario NAME --record` runs one,
+# `ros2 run pamplate_bringup experiments` runs them all (one bag and one report each, and a
+# summary table). docs/experiments.md describes every key.
+#   duration    [s] from the moment every node is up
+#   parameters  per-node parameter overrides at start-up (on top of config/<node>.yaml)
+#   events      at [s]: place_ball {x, y, vx, vy} [m, m/s] | push {dx, dy, dvx, dvy} [m, m/s]
+#               | reset {} | set_parameters {node, parameters}
+defaults:
+  mode: sim
+
+scenarios:
+  # The README's demo: placed off centre, stabilized, then the circle.
+  demo:
+    description: ball placed 100 mm off centre, stabilized, then follows the circle
+    duration: 30.0
+    parameters:
+      reference: {trajectory: center}
+    events:
+      - {at: 0.5, place_ball: {x: 0.08, y: -0.06}}
+      - {at: 10.0, set_parameters: {node: reference, parameters: {trajectory: circle}}}
+
+  # The paper's Fig. 4/5: equilibrium with disturbances.
+  disturbances:
+    description: ball held at the centre and pushed three times
+    duration: 20.0
+    parameters:
+      reference: {trajectory: center}
+    events:
+      - {at: 2.0, push: {dvx: 0.15}}
+      - {at: 8.0, push: {dvy: -0.15}}
+      - {at: 14.0, push: {dvx: -0.1, dvy: 0.1}}
+
+  # The paper's Fig. 6: trajectory tracking.
+  circle:
+    description: circle from the start
+    duration: 25.0
+    parameters:
+      reference: {trajectory: circle}
+
+  figure8:
+    description: figure-eight from the start
+    duration: 25.0
+    parameters:
+      reference: {trajectory: figure8}
+
+  # Model mismatch: the simulated ball is 30 % heavier than the controller believes.
+  heavy_ball:
+    description: centre hold with a 30 % heavier simulated ball, placed off centre
+    duration: 12.0
+    parameters:
+      reference: {trajectory: center}
+      simulator: {plant.ball_mass: 0.0871}
+    events:
+      - {at: 0.5, place_ball: {x: -0.08, y: 0.05}}

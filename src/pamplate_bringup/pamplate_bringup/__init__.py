@@ -1,0 +1,1 @@
+"""Launcher, rosbag recorder, experiment report and batch experiments of pamplate."""

@@ -1,0 +1,112 @@
+"""The pamplate graph: which nodes run, with which YAML files, in which order.
+
+One description for the Python launcher and the ``ros2 launch`` file, so both start
+the same processes. No rclpy and no ``launch`` import here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+MODES = ("sim", "hardware")
+#: The reference node's parameter that selects the trajectory (``--reference``).
+TRAJECTORY_PARAMETER = "trajectory"
+#: The driver's parameter naming the serial port (``--port``).
+DRIVER_PORT_PARAMETER = "serial.port"
+#: Parameters of every node (the ``/**`` section): the physical plant.
+PLANT_CONFIG = "plant.yaml"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str
+    executable: str
+    name: str                   # node name, and the prefix of its log lines
+    config: str | None          # its own YAML in the config directory
+    stop_rank: int              # shut down in increasing rank: controller first, plant last
+    parameters: Mapping[str, object] = field(default_factory=dict)  # overrides of the YAML
+
+    def params_files(self, config_dir: Path) -> list[Path]:
+        """plant.yaml, then the node's own YAML (a later file wins)."""
+        files = [Path(config_dir) / PLANT_CONFIG]
+        if self.config:
+            files.append(Path(config_dir) / self.config)
+        return files
+
+    def overrides_file(self, overrides_dir: Path) -> Path | None:
+        return Path(overrides_dir) / f"{self.name}.yaml" if self.parameters else None
+
+    def overrides_yaml(self) -> str:
+        """The overrides as a parameters file of this node (``a.b: v`` nested as ``a: {b: v}``).
+
+        A file rather than ``-p``: rcl lets a node's section of an earlier --params-file
+        win over a ``-p`` given after it.
+        """
+        tree: dict = {}
+        for name, value in self.parameters.items():
+            *parents, leaf = name.split(".")
+            branch = tree
+            for part in parents:
+                branch = branch.setdefault(part, {})
+            branch[leaf] = value
+        return yaml.safe_dump({self.name: {"ros__parameters": tree}}, sort_keys=False)
+
+    def write_overrides(self, overrides_dir: Path) -> None:
+        path = self.overrides_file(overrides_dir)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(self.overrides_yaml())
+
+    def ros_arguments(self, config_dir: Path, overrides_dir: Path) -> list[str]:
+        """What follows the executable, as ``ros2 run PKG EXE --ros-args ...`` takes it:
+        the YAML files, then the overrides file (written by :meth:`write_overrides`)."""
+        files = self.params_files(config_dir)
+        if self.parameters:
+            files.append(self.overrides_file(overrides_dir))
+        args = ["--ros-args"]
+        for path in files:
+            args += ["--params-file", str(path)]
+        return args
+
+
+def nodes(mode: str = "sim", *, record: Path | None = None, experiment_config: Path | None = None,
+          port: str | None = None, parameters: Mapping[str, Mapping[str, object]] | None = None) -> list[NodeSpec]:
+    """The graph in start order: recorder first (nothing is missed), the controller last.
+
+    ``parameters`` maps a node name to parameter overrides for it.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    overrides = {name: dict(values) for name, values in (parameters or {}).items()}
+    if mode == "hardware" and port:
+        overrides.setdefault("driver", {})[DRIVER_PORT_PARAMETER] = port
+    if mode == "sim" and port:
+        raise ValueError("a serial port only applies to --hardware")
+    graph = []
+    if record is not None:
+        recorder = {"output": str(record)}
+        if experiment_config is not None:
+            recorder["experiment_config"] = str(experiment_config)
+        overrides["recorder"] = {**recorder, **overrides.get("recorder", {})}
+        graph.append(NodeSpec("pamplate_bringup", "recorder", "recorder", None, stop_rank=2))
+    if mode == "sim":
+        graph.append(NodeSpec("pamplate_sim", "simulator", "simulator", "simulator.yaml", stop_rank=3))
+    else:
+        graph.append(NodeSpec("pamplate_driver", "driver", "driver", "driver.yaml", stop_rank=3))
+    graph.append(NodeSpec("pamplate_control", "reference", "reference", "reference.yaml", stop_rank=1))
+    graph.append(NodeSpec("pamplate_control", "controller", "controller", "controller.yaml", stop_rank=0))
+    names = {spec.name for spec in graph}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"parameters given for nodes not in the {mode} graph: {unknown} (nodes: {sorted(names)})")
+    return [NodeSpec(s.package, s.executable, s.name, s.config, s.stop_rank, overrides.get(s.name, {}))
+            for s in graph]
+
+
+def stop_order(graph: list[NodeSpec]) -> list[NodeSpec]:
+    """Controller first (valves stop being commanded), the driver last (it leaves them neutral)."""
+    return sorted(graph, key=lambda spec: spec.stop_rank)

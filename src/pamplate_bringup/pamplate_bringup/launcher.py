@@ -1,0 +1,295 @@
+"""``launch``: start the whole pamplate graph, run a scenario, record it, report it.
+
+    launch                                   # simulator + reference + controller, until Ctrl-C
+    launch --scenario demo --record          # the README's demo: bag and report in runs/<time>/
+    launch --hardware --port /dev/ttyACM0 --reference circle --duration 60 --record
+
+Nodes run as separate processes exactly like ``ros2 run`` (ament index prefix +
+``lib/<package>/<executable> --ros-args --params-file ...``). If one dies the others
+are stopped and the exit code is non-zero; Ctrl-C and SIGTERM stop them in order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import tempfile
+import time
+import traceback
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from pamplate_bringup import experiment_config, graph
+from pamplate_bringup.experiment_data import START_EVENT
+from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
+from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
+from pamplate_bringup.scenario_runner import ScenarioRunner
+
+STARTUP_TIMEOUT = 60.0   # [s] for every node to appear and the recorder to subscribe
+SETTLE = 1.0             # [s] the graph must look complete this long before t = 0
+POLL = 0.02              # [s]
+
+
+class RunFailed(Exception):
+    """The run could not go on; the message says which node or event and why."""
+
+
+def default_config_dir() -> Path:
+    return Path(get_package_share_directory("pamplate_bringup")) / "config"
+
+
+def runs_dir() -> Path:
+    """$PAMPLATE_RUNS, else runs/ of the workspace (git-ignored), else ./runs."""
+    if os.environ.get("PAMPLATE_RUNS"):
+        return Path(os.environ["PAMPLATE_RUNS"])
+    return Path(os.environ.get("PAMPLATE_ROOT", ".")) / "runs"
+
+
+def default_run_dir(label: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return runs_dir() / (f"{stamp}-{label}" if label else stamp)
+
+
+def _assignment(text: str) -> tuple[str, str, object]:
+    """``node:name=value`` (value read as YAML) -> (node, name, value)."""
+    node, sep, rest = text.partition(":")
+    name, eq, value = rest.partition("=")
+    if not (sep and eq and node and name):
+        raise argparse.ArgumentTypeError(f"expected NODE:PARAMETER=VALUE, got {text!r}")
+    return node, name, yaml.safe_load(value)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="launch", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--sim", dest="mode", action="store_const", const="sim", help="simulated plant (default)")
+    mode.add_argument("--hardware", dest="mode", action="store_const", const="hardware",
+                      help="the rig through the Arduino driver")
+    p.add_argument("--port", help="serial port of the Arduino (with --hardware), e.g. /dev/ttyACM0")
+    p.add_argument("--scenario", help="scenario name from the experiments file (events, parameters, duration)")
+    p.add_argument("--experiments", type=Path, help="experiments file (default: config/experiments.yaml)")
+    p.add_argument("--reference", metavar="TRAJECTORY",
+                   help=f"the reference node's {graph.TRAJECTORY_PARAMETER} (center, circle, figure8, square, ...)")
+    p.add_argument("--set", dest="assignments", metavar="NODE:PARAM=VALUE", action="append", default=[],
+                   type=_assignment, help="override a node parameter, e.g. reference:circle.radius=0.08 (repeatable)")
+    p.add_argument("--duration", type=float, help="[s] stop after this long (from when the graph is up)")
+    p.add_argument("--record", nargs="?", const="", metavar="DIR", type=str,
+                   help="record a bag (and write the report) in DIR (default: runs/<date-time>[-scenario])")
+    p.add_argument("--no-report", action="store_true", help="with --record: do not write the report")
+    p.add_argument("--config-dir", type=Path, help="directory of the YAML files (default: the installed config)")
+    p.add_argument("--stop-timeout", type=float, default=10.0,
+                   help="[s] each node gets this long to stop on SIGINT before it is killed")
+    return p
+
+
+def build_scenario(args, config_dir: Path) -> Scenario:
+    if args.scenario:
+        path = args.experiments or config_dir / "experiments.yaml"
+        scenarios = load_scenarios(path)
+        if args.scenario not in scenarios:
+            raise ScenarioError(f"{path}: no scenario {args.scenario!r}; there are {list(scenarios)}")
+        base = scenarios[args.scenario]
+    else:
+        base = Scenario(name="")
+    parameters = {node: dict(values) for node, values in base.parameters.items()}
+    if args.reference:
+        parameters.setdefault("reference", {})[graph.TRAJECTORY_PARAMETER] = args.reference
+    for node, name, value in args.assignments:
+        parameters.setdefault(node, {})[name] = value
+    mode = args.mode or base.mode
+    duration = args.duration if args.duration is not None else base.duration
+    if duration is not None and duration <= 0:
+        raise ScenarioError(f"--duration must be > 0 s, got {duration}")
+    return Scenario(base.name, base.description, mode, duration, parameters, base.events)
+
+
+class Launch:
+    """One run of the graph: start, wait until up, events, stop in order."""
+
+    def __init__(self, nodes: list[graph.NodeSpec], config_dir: Path, overrides_dir: Path, scenario: Scenario,
+                 supervisor: Supervisor, env: dict[str, str]):
+        self.nodes = nodes
+        self.config_dir = config_dir
+        self.overrides_dir = overrides_dir
+        for spec in nodes:
+            spec.write_overrides(overrides_dir)
+        self.scenario = scenario
+        self.supervisor = supervisor
+        self.env = env
+        self.stop_requested: str | None = None
+
+    def commands(self) -> dict[str, list[str]]:
+        return {spec.name: [str(executable(spec.package, spec.executable)),
+                            *spec.ros_arguments(self.config_dir, self.overrides_dir)]
+                for spec in self.nodes}
+
+    def request_stop(self, signum, _frame) -> None:
+        if self.stop_requested:  # a second Ctrl-C: no more waiting
+            self.supervisor.say("second signal: killing every node now")
+            self.supervisor.kill_all()
+        self.stop_requested = signal.Signals(signum).name
+
+    def _check_alive(self) -> None:
+        for process in self.supervisor.exited():
+            process.finish()
+            last = "\n".join(f"    {line}" for line in process.tail)
+            raise RunFailed(f"node {process.name} died ({describe_exit(process.poll())}); its last output:\n{last}")
+
+    def _wait(self, executor, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not self.stop_requested:
+            executor.spin_once(timeout_sec=POLL)
+            self._check_alive()
+
+    def run(self) -> None:
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        runner = None
+        try:
+            runner = ScenarioRunner(context)
+            executor = SingleThreadedExecutor(context=context)
+            executor.add_node(runner)
+            for name, command in self.commands().items():
+                self.supervisor.start(name, command, self.env)
+            self._wait_until_up(runner, executor)
+            if not self.stop_requested:
+                self._run_events(runner, executor)
+        finally:
+            if runner is not None:
+                runner.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+    def _wait_until_up(self, runner, executor) -> None:
+        names = [spec.name for spec in self.nodes]
+        deadline = time.monotonic() + STARTUP_TIMEOUT
+        complete_since = None
+        while not self.stop_requested:
+            self._wait(executor, 0.1)
+            missing = runner.missing_nodes(names)
+            if not missing and "recorder" in names:
+                missing = [f"recorder subscription to {t}" for t in runner.unrecorded_topics()]
+            # The simulated ball lies on the plate from the start: wait for the closed loop.
+            if not missing and self.scenario.mode == "sim" and "controller" in names and not runner.controller_active:
+                last = f"last status: {runner.controller_message!r}" if runner.controller_mode is not None \
+                    else "no status received"
+                missing = [f"controller status ACTIVE ({last})"]
+            now = time.monotonic()
+            if missing:
+                complete_since = None
+                if now > deadline:
+                    raise RunFailed(f"not up after {STARTUP_TIMEOUT:.0f} s: {', '.join(missing)}")
+                continue
+            complete_since = complete_since or now
+            if now - complete_since >= SETTLE:
+                self.supervisor.say(f"graph is up: {', '.join(names)}")
+                runner.announce(START_EVENT, f"graph up, scenario {self.scenario.name or '(none)'}")
+                return
+
+    def _run_events(self, runner, executor) -> None:
+        start = time.monotonic()
+        pending = []
+        events = list(self.scenario.events)
+        duration = self.scenario.duration
+        while not self.stop_requested:
+            elapsed = time.monotonic() - start
+            if duration is not None and elapsed >= duration:
+                self.supervisor.say(f"{duration:g} s done")
+                return
+            while events and events[0].at <= elapsed:
+                event = events.pop(0)
+                self.supervisor.say(f"t = {elapsed:5.2f} s: {event.describe()}")
+                try:
+                    pending.append(runner.fire(event))
+                except RuntimeError as error:
+                    raise RunFailed(f"event {event.describe()} failed: {error}") from None
+            for item in list(pending):
+                outcome = item.result()
+                if outcome is None:
+                    continue
+                pending.remove(item)
+                if outcome:
+                    raise RunFailed(f"event {item.event.describe()} failed: {outcome}")
+            self._wait(executor, POLL)
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        config_dir = args.config_dir or default_config_dir()
+        scenario = build_scenario(args, config_dir)
+        run_dir = None
+        if args.record is not None:
+            run_dir = Path(args.record) if args.record else default_run_dir(scenario.name)
+            if run_dir.exists() and any(run_dir.iterdir()):
+                raise ScenarioError(f"{run_dir} exists and is not empty; choose another --record directory")
+            (run_dir / "logs").mkdir(parents=True, exist_ok=True)
+        nodes = graph.nodes(scenario.mode, port=args.port, parameters=scenario.parameters,
+                            record=run_dir / "bag" if run_dir else None,
+                            experiment_config=run_dir / "experiment.yaml" if run_dir else None)
+    except (ScenarioError, ValueError, PackageNotFoundError, OSError) as error:
+        print(f"launch: {error}", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="pamplate-launch-") as scratch:
+        overrides_dir = run_dir / "parameters" if run_dir else Path(scratch)
+        return run(args, argv, nodes, config_dir, overrides_dir, scenario, run_dir)
+
+
+def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scenario, run_dir: Path | None) -> int:
+    supervisor = Supervisor(log_dir=run_dir / "logs" if run_dir else None, stop_timeout=args.stop_timeout)
+    launch = Launch(nodes, config_dir, overrides_dir, scenario, supervisor, node_environment(os.environ))
+    if run_dir:
+        record = experiment_config.experiment_record(nodes, launch.commands(), config_dir, overrides_dir, scenario,
+                                                     [Path(sys.argv[0]).name, *(argv or sys.argv[1:])])
+        (run_dir / "experiment.yaml").write_text(experiment_config.dump(record))
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, launch.request_stop)
+    failure = None
+    try:
+        launch.run()
+    except RunFailed as error:
+        failure = str(error)
+    except Exception as error:  # noqa: BLE001 - whatever it was, the nodes must still be stopped
+        traceback.print_exc()
+        failure = f"launcher error: {error!r}"
+    finally:
+        if launch.stop_requested:
+            supervisor.say(f"{launch.stop_requested}: stopping")
+        results = supervisor.stop([spec.name for spec in graph.stop_order(nodes)])
+    unclean = [r for r in results if r.killed or r.code != 0]
+    if unclean and not failure:
+        failure = "did not stop cleanly: " + ", ".join(
+            f"{r.name} ({'killed' if r.killed else describe_exit(r.code)})" for r in unclean)
+    if run_dir and (run_dir / "bag").is_dir():
+        finish_recording(run_dir / "bag", run_dir / "report", supervisor, write_report=not args.no_report)
+    if failure:
+        supervisor.say(f"FAILED: {failure}")
+        return 1
+    return 0
+
+
+def finish_recording(bag: Path, out: Path, supervisor: Supervisor, write_report: bool) -> None:
+    """Report on the bag (even of a failed run: it shows what went wrong) and say where both are."""
+    from pamplate_bringup import report
+
+    try:
+        written = report.write_report(bag, out) if write_report else None
+    except report.ReportError as error:
+        supervisor.say(f"no report: {error}")
+        written = None
+    supervisor.say(f"bag:    {bag}")
+    if written:
+        supervisor.say(f"report: {written.markdown}")
+        supervisor.say(f"        {written.json}; figures in {written.figures}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

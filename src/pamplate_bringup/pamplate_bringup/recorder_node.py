@@ -1,0 +1,149 @@
+"""The recorder node: every topic of the experiment into one rosbag2 bag (MCAP).
+
+Like ``ros2 bag record``, it subscribes to a topic once a publisher appears, with a
+QoS compatible with every publisher's offer, and stores the offered profiles in the
+bag so that ``ros2 bag play`` can offer them again. Messages stay CDR bytes (raw
+subscriptions); nothing is decoded.
+"""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime
+from pathlib import Path
+
+import pamplate_topics
+import rclpy
+import yaml
+from ament_index_python.packages import get_package_share_directory
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import WriterError
+
+from pamplate_bringup.bag_writer import EXPERIMENT_FILE, EXPERIMENT_KEY, BagWriter, offered_qos, typestore_with
+
+#: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
+QUEUE_DEPTH = 200
+DISCOVERY_PERIOD = 0.1  # [s]
+
+
+def type_name(msg_type: type) -> str:
+    """``sensor_msgs.msg.Imu`` -> ``sensor_msgs/msg/Imu`` (the name a bag stores)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
+def subscription_qos(offers: list[QoSProfile]) -> QoSProfile:
+    """A QoS that matches every offer: reliable or transient-local only if all are."""
+    reliable = all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=QUEUE_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        contract = {t.name: t for t in pamplate_topics.ALL}
+        output = self.declare_parameter(
+            "output", "", ParameterDescriptor(
+                description="bag directory to create (must not exist); empty: pamplate_<date>_<time> here",
+                read_only=True)).value
+        topics = self.declare_parameter(
+            "topics", [t.name for t in pamplate_topics.ALL], ParameterDescriptor(
+                description="topics to record, names from the pamplate topic contract", read_only=True)).value
+        chunk_period = self.declare_parameter(
+            "chunk_period", 0.5, ParameterDescriptor(
+                description="[s] the bag file is flushed at least this often: what a kill -9 can lose",
+                read_only=True)).value
+        experiment = self.declare_parameter(
+            "experiment_config", "", ParameterDescriptor(
+                description="YAML file describing the experiment (written by the launcher), stored with the bag",
+                read_only=True)).value
+        unknown = [name for name in topics if name not in contract]
+        if unknown:
+            raise ValueError(f"parameter 'topics': not in the pamplate topic contract: {unknown}")
+        if not chunk_period > 0:
+            raise ValueError(f"parameter 'chunk_period' must be > 0 s, got {chunk_period}")
+        self.wanted = {self.resolve_topic_name(name): contract[name] for name in topics}
+
+        self.path = Path(output or datetime.now().strftime("pamplate_%Y%m%d_%H%M%S"))
+        config_text = self._experiment_text(experiment)
+        msg_dir = Path(get_package_share_directory("pamplate_msgs")) / "msg"
+        self.bag = BagWriter(self.path, typestore_with([("pamplate_msgs", msg_dir)]), chunk_period,
+                             custom_data={EXPERIMENT_KEY: config_text})
+        (self.path / EXPERIMENT_FILE).write_text(config_text)
+        self.counts: dict[str, int] = {}
+        self.started = time.monotonic()
+        self.create_timer(DISCOVERY_PERIOD, self._discover)
+        self.create_timer(chunk_period, self.bag.flush)
+        self.get_logger().info(f"recording {len(self.wanted)} topics to {self.path}")
+
+    def _experiment_text(self, path: str) -> str:
+        if path:
+            return Path(path).read_text()
+        return yaml.safe_dump({
+            "recorded_by": "pamplate_bringup recorder (started on its own)",
+            "started": datetime.now().astimezone().isoformat(timespec="seconds"),
+            "note": "no experiment_config given: node parameters and git revision unknown",
+        }, sort_keys=False)
+
+    def _discover(self) -> None:
+        for name, topic in list(self.wanted.items()):
+            offers = self.get_publishers_info_by_topic(name)
+            if not offers:
+                continue
+            expected = type_name(topic.type)
+            wrong = {o.topic_type for o in offers} - {expected}
+            if wrong:
+                self.get_logger().error(f"{name}: publishers offer {sorted(wrong)}, the contract says {expected}; "
+                                        "not recorded")
+                del self.wanted[name]
+                continue
+            connection = self.bag.add_topic(name, expected, [offered_qos(o.qos_profile) for o in offers])
+            self.counts[name] = 0
+            self.create_subscription(topic.type, name, self._writer_for(name, connection),
+                                     subscription_qos([o.qos_profile for o in offers]), raw=True)
+            del self.wanted[name]
+            self.get_logger().info(f"recording {name} ({expected}, {len(offers)} publisher(s))")
+
+    def _writer_for(self, name, connection):
+        clock = self.get_clock()
+
+        def write(data: bytes) -> None:
+            self.bag.write(connection, clock.now().nanoseconds, data)
+            self.counts[name] += 1
+
+        return write
+
+    def close(self) -> None:
+        self.bag.close()
+        elapsed = time.monotonic() - self.started
+        total = sum(self.counts.values())
+        per_topic = ", ".join(f"{name} {count}" for name, count in self.counts.items())
+        # not the node logger: after Ctrl-C its /rosout publisher is already gone
+        rclpy.logging.get_logger("recorder.bag").info(
+            f"bag closed: {self.path} ({total} messages in {elapsed:.1f} s: {per_topic})")
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    recorder = None
+    try:
+        recorder = Recorder()
+        rclpy.spin(recorder)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError, WriterError) as error:
+        rclpy.logging.get_logger("recorder").error(str(error))
+        raise SystemExit(1) from None
+    finally:
+        if recorder is not None:
+            recorder.close()  # here, not in a shutdown callback: those do not run on Ctrl-C
+            recorder.destroy_node()
+        rclpy.try_shutdown()

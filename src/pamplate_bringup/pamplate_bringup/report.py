@@ -1,0 +1,155 @@
+"""``report BAG``: figures (PNG, PDF) and metrics (Markdown, JSON) of a recorded experiment.
+
+A bag whose recorder was killed (no metadata.yaml) is first recovered in place up to
+its last complete chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from pamplate_bringup import analysis
+from pamplate_bringup.bag_reader import read_bag
+from pamplate_bringup.bag_writer import is_complete, recover
+from pamplate_bringup.figures import plate_size_from, write_figures
+
+
+class ReportError(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class Written:
+    markdown: Path
+    json: Path
+    figures: Path
+    metrics: dict
+
+
+def _fmt(value, scale: float = 1.0, digits: int = 1) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    return f"{value * scale:.{digits}f}"
+
+
+def markdown(metrics: dict, bag: Path) -> str:
+    lines = [f"# Experiment report: `{bag}`", "",
+             f"Ball position from `{metrics['position_source']}`; {metrics['duration_s']:.1f} s recorded.", ""]
+    s = metrics["settling"]
+    if s:
+        band = metrics["options"]["settle_band"]
+        lines += ["## Stabilization", "", "| metric | value |", "| --- | --- |",
+                  f"| phase | from {s['start_s']:.2f} s ({s['cause']}) |",
+                  f"| initial deviation | {_fmt(s['initial_deviation_m'], 1e3)} mm |",
+                  f"| settling time (to {band * 1e3:g} mm) | "
+                  f"{_fmt(s['settling_time_s'], 1, 2) + ' s' if s['settled'] else 'did not settle'} |",
+                  f"| overshoot | {_fmt(s['overshoot_m'], 1e3)} mm ({_fmt(s['overshoot_percent'])} %) |",
+                  f"| steady-state error | {_fmt(s['steady_state_error_m'], 1e3, 2)} mm |", ""]
+    t = metrics["tracking"]
+    if t:
+        lines += ["## Tracking", "", "| metric | value |", "| --- | --- |",
+                  f"| RMS error | {_fmt(t['rms_error_m'], 1e3, 2)} mm |",
+                  f"| max error | {_fmt(t['max_error_m'], 1e3, 2)} mm |",
+                  f"| counted | {t['counted_s']:.1f} s (from {metrics['options']['track_transient']:g} s after each "
+                  "phase start) |", ""]
+    effort = metrics["control_effort"]
+    if effort:
+        lines += ["## Control effort", "", "| valve | RMS from neutral [V] | max from neutral [V] | "
+                  "mean rate [V/s] | saturated |", "| --- | --- | --- | --- | --- |"]
+        for axis in ("x", "y"):
+            e = effort[f"valve_{axis}"]
+            sat = effort.get("saturated_fraction", {}).get(axis)
+            lines.append(f"| {axis} | {e['rms_from_neutral_V']:.3f} | {e['max_from_neutral_V']:.3f} | "
+                         f"{e['mean_abs_rate_V_per_s']:.2f} | {_fmt(sat, 100)} % |")
+        lines.append("")
+    lines += ["## Rates (as received)", "", "| topic | messages | rate [Hz] | period median [ms] | "
+              "period p99 [ms] | max gap [ms] |", "| --- | --- | --- | --- | --- | --- |"]
+    for topic, r in metrics["rates"].items():
+        lines.append(f"| {topic} | {r['count']} | {_fmt(r.get('rate_hz'))} | {_fmt(r.get('period_median_ms'), 1, 2)} "
+                     f"| {_fmt(r.get('period_p99_ms'), 1, 2)} | {_fmt(r.get('max_gap_ms'), 1, 1)} |")
+    lines.append("")
+    faults = metrics["faults"]
+    lines += ["## Faults", ""]
+    if faults["modes"]:
+        lines.append("Controller time in mode: " + ", ".join(
+            f"{name} {100 * share:.1f} %" for name, share in faults["modes"].items()) + ".")
+        lines.append("")
+    if faults["controller"]:
+        lines += ["| controller fault | first [s] | total [s] |", "| --- | --- | --- |"]
+        lines += [f"| {name} | {f['first_s']:.2f} | {f['duration_s']:.2f} |"
+                  for name, f in faults["controller"].items()]
+    else:
+        lines.append("No controller faults.")
+    if faults["diagnostics"]:
+        lines += ["", "| diagnostic | level | first [s] | count | message |", "| --- | --- | --- | --- | --- |"]
+        lines += [f"| {d['name']} | {d['level']} | {d['first_s']:.2f} | {d['count']} | {d['message']} |"
+                  for d in faults["diagnostics"]]
+    else:
+        lines += ["", "No diagnostics above OK."]
+    lines.append("")
+    if metrics["estimation_rms_error"]:
+        lines += ["## Estimation (RMS of estimate - true)", "", "| state | RMS error |", "| --- | --- |"]
+        lines += [f"| {name} | {value:.3g} |" for name, value in metrics["estimation_rms_error"].items()]
+        lines.append("")
+    if metrics["events"]:
+        lines += ["## Events", "", "| t [s] | event |", "| --- | --- |"]
+        lines += [f"| {e['t_s']:.2f} | {e['what']} |" for e in metrics["events"]]
+        lines.append("")
+    lines += ["## Phases", "", "| start [s] | end [s] | kind | trajectory | cause |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {p['start_s']:.2f} | {p['end_s']:.2f} | {p['kind']} | {p['trajectory']} | {p['cause']} |"
+              for p in metrics["phases"]]
+    lines += ["", "Figures: `figures/overview.png` (and `.pdf`), `path`, `position`, `velocity`, `valves`, "
+              "`estimate` where recorded.", ""]
+    return "\n".join(lines)
+
+
+def write_report(bag: Path, out: Path, options: analysis.Options | None = None) -> Written:
+    bag = Path(bag)
+    if not bag.is_dir():
+        raise ReportError(f"{bag} is not a bag directory")
+    if not is_complete(bag):
+        recovered = recover(bag)
+        print(f"report: {bag} was not closed (recorder killed?): recovered {recovered.message_count} messages")
+    data, config = read_bag(bag)
+    try:
+        result = analysis.metrics(data, options or analysis.Options())
+    except ValueError as error:
+        raise ReportError(f"{bag}: {error}") from None
+    out.mkdir(parents=True, exist_ok=True)
+    figures = out / "figures"
+    write_figures(data, figures, plate_size_from(config))
+    md, js = out / "metrics.md", out / "metrics.json"
+    md.write_text(markdown(result, bag))
+    js.write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
+    return Written(md, js, figures, result)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="report", description=__doc__)
+    p.add_argument("bag", type=Path, help="bag directory (with metadata.yaml)")
+    p.add_argument("--out", type=Path, help="output directory (default: <bag>/../report)")
+    defaults = analysis.Options()
+    p.add_argument("--settle-band", type=float, default=defaults.settle_band, help="[m] settled within this error")
+    p.add_argument("--steady-window", type=float, default=defaults.steady_window,
+                   help="[s] steady-state error over the last part of a hold phase")
+    p.add_argument("--track-transient", type=float, default=defaults.track_transient,
+                   help="[s] tracking error counted from this long after a phase starts")
+    args = p.parse_args(argv)
+    options = analysis.Options(settle_band=args.settle_band, steady_window=args.steady_window,
+                               track_transient=args.track_transient)
+    try:
+        written = write_report(args.bag, args.out or args.bag.resolve().parent / "report", options)
+    except (ReportError, OSError, ValueError) as error:
+        print(f"report: {error}", file=sys.stderr)
+        return 1
+    print(f"metrics: {written.markdown}\n         {written.json}\nfigures: {written.figures}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

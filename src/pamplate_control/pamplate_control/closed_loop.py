@@ -1,0 +1,152 @@
+"""The controller against the nonlinear batch simulator, with the sensor models in the loop.
+
+No ROS here; the closed-loop tests and ``bench/bench_control.py`` use it. Events run
+in time order like on the rig: each touchscreen cycle samples X, then Y
+``x_to_y_delay`` later; the IMU samples at its own rate (with its low-pass, bias,
+noise and quantization); the controller steps at its rate, offset by ``control_phase``
+from the sensors, so samples arrive between periods with their own stamps. The
+command takes effect at once (a real transport adds well under a period).
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import itertools
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pamplate_control.config import ControllerConfig, build_loop
+from pamplate_control.trajectories import Center, Trajectory
+from pamplate_sim.batch import BatchPlant
+from pamplate_sim.plant import PlantParams
+from pamplate_sim.sensors import ImuConfig, ImuModel, TouchscreenConfig, TouchscreenModel
+
+
+@dataclass(frozen=True)
+class RigRun:
+    """One sample per control period: ``t[k]``, true ``states[k]`` (N, 10), commands from then on."""
+
+    t: np.ndarray  # (K,) [s]
+    states: np.ndarray  # (K, N, 10)
+    estimates: np.ndarray  # (K, N, 10), NaN while the estimator is reset
+    references: np.ndarray  # (K, N, 2) [m] reference ball position
+    voltages: np.ndarray  # (K, N, 2) [V]
+    modes: np.ndarray  # (K, N) int
+    faults: np.ndarray  # (K, N) int
+    left_plate: np.ndarray  # (N,) bool
+    compute_time: np.ndarray  # (K, N) [s] wall time of each ControlLoop.step
+
+
+def run_rig(
+    params: PlantParams,
+    config: ControllerConfig,
+    touchscreen: TouchscreenConfig,
+    imu: ImuConfig,
+    x0: np.ndarray,
+    duration: float,
+    trajectory: Trajectory | Sequence[Trajectory] = Center(),
+    seed: int = 0,
+    control_phase: float = 2e-3,
+    disturb: Callable[[float, BatchPlant], None] | None = None,
+    plant_params: Sequence[PlantParams] | None = None,
+    command_delay: float = 0.0,
+    sensor_delay: float = 0.0,
+) -> RigRun:
+    """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
+
+    ``trajectory`` (one, or one per plant) feeds the reference every period, as the
+    reference node would; ``disturb(t, plant)`` is called before each control step and
+    may change the plant's state (a push, a lifted ball). ``plant_params`` (one per
+    plant) makes the simulated plants differ from ``params``, which the controller uses.
+    ``command_delay`` [s] is the time from a control step to its command acting, and
+    ``sensor_delay`` [s] from a sample's instant to the controller having it (transport).
+    """
+    x0 = np.atleast_2d(np.asarray(x0, dtype=float))
+    n = x0.shape[0]
+    trajectories = [trajectory] * n if isinstance(trajectory, Trajectory) else list(trajectory)
+    rng = np.random.default_rng(seed)
+    plant = BatchPlant(params if plant_params is None else plant_params, x0)
+    screen, gyro = TouchscreenModel(touchscreen, params, rng, n), ImuModel(imu, params, rng, n)
+    loops = [build_loop(params, config) for _ in range(n)]
+    u = np.full((n, 2), params.valve_neutral_voltage)
+    screen_period, imu_period = 1.0 / touchscreen.rate, 1.0 / imu.rate
+    next_x, next_imu, next_control = 0.0, 0.0, control_phase
+    in_flight: list[tuple[float, int, Callable[[], None]]] = []  # heap: (time, order, delivery)
+    order = itertools.count()
+
+    def deliver(t_now: float, delay: float, action: Callable[[], None]) -> None:
+        if delay > 0:
+            heapq.heappush(in_flight, (t_now + delay, next(order), action))
+        else:
+            action()
+
+    def feed_touch(x_time, y_time, reading):
+        for i, loop in enumerate(loops):
+            loop.touchscreen(x_time, y_time, bool(reading.touching[i]), reading.x[i], reading.y[i])
+
+    def feed_imu(t_sample, reading):
+        for i, loop in enumerate(loops):
+            loop.imu(t_sample, reading.gyro[i], reading.accel[i])
+
+    pending_x: tuple[float, np.ndarray] | None = None
+    last_imu: float | None = None
+    log: dict[str, list] = {k: [] for k in ("t", "s", "e", "r", "v", "m", "f", "c")}
+    end = duration + control_phase
+    while True:
+        next_y = pending_x[0] + touchscreen.x_to_y_delay if pending_x else np.inf
+        next_delivery = in_flight[0][0] if in_flight else np.inf
+        t = min(next_x, next_y, next_imu, next_control, next_delivery)
+        if t > end:
+            break
+        plant.advance(u, max(0.0, t - plant.t))
+        if t == next_delivery:
+            heapq.heappop(in_flight)[2]()
+        elif t == next_x:
+            pending_x = (t, plant.state.copy())
+            next_x += screen_period
+        elif t == next_y:
+            reading = screen.sample(pending_x[1], plant.state.copy())
+            deliver(t, sensor_delay, functools.partial(feed_touch, pending_x[0], t, reading))
+            pending_x = None
+        elif t == next_imu:
+            reading = gyro.sample(plant.state.copy(), plant.state_derivative(u), t - (last_imu or t))
+            deliver(t, sensor_delay, functools.partial(feed_imu, t, reading))
+            last_imu = t
+            next_imu += imu_period
+        else:
+            if disturb is not None:
+                disturb(t, plant)
+            row = {k: [] for k in log if k != "t"}
+            commanded = u.copy()
+            for i, loop in enumerate(loops):
+                loop.reference(t, trajectories[i].sample(t))
+                started = time.perf_counter()
+                command = loop.step(t)
+                row["c"].append(time.perf_counter() - started)
+                commanded[i] = command.voltage
+                row["e"].append(command.estimate if command.estimate is not None else np.full(10, np.nan))
+                row["r"].append(trajectories[i].sample(t)[0])
+                row["v"].append(command.voltage)
+                row["m"].append(command.mode)
+                row["f"].append(command.faults)
+            row["s"] = plant.state.copy()
+            deliver(t, command_delay, functools.partial(np.copyto, u, commanded))
+            log["t"].append(t)
+            for k, v in row.items():
+                log[k].append(np.array(v))
+            next_control += config.period
+    return RigRun(
+        t=np.array(log["t"]),
+        states=np.array(log["s"]),
+        estimates=np.array(log["e"]),
+        references=np.array(log["r"]),
+        voltages=np.array(log["v"]),
+        modes=np.array(log["m"]),
+        faults=np.array(log["f"]),
+        left_plate=plant.left_plate.copy(),
+        compute_time=np.array(log["c"]),
+    )

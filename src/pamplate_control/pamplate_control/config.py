@@ -1,0 +1,146 @@
+"""The controller's settings, from flat ROS-style parameters, and the loop they build.
+
+No ROS here: the node hands in ``{"bryson.position": 0.05, ...}`` (its declared
+parameters), the tests and the benchmark read the same keys from
+``config/controller.yaml``. Every error is a ValueError naming the parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from pamplate_control.control_loop import ControlLoop
+from pamplate_control.estimator import EstimatorConfig, KalmanEstimator
+from pamplate_control.failsafe import FailsafeConfig
+from pamplate_control.feedforward import feedforward_from_model
+from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
+from pamplate_sim.plant import STATE_SIZE, PlantParams
+
+#: Parameter groups made of one dataclass each: prefix -> class.
+GROUPS = {"bryson": BrysonLimits, "estimator": EstimatorConfig, "failsafe": FailsafeConfig}
+
+#: The other parameters: name -> (unit, description).
+SCALARS = {
+    "rate": ("Hz", "control loop rate; the gains are designed for this period"),
+    "feedforward": ("-", "add the reference state and input from the trajectory's derivatives"),
+}
+#: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
+WEIGHTS = {
+    "lqr.q": (STATE_SIZE, "explicit LQR state weight Q: 10 diagonal or 100 row-major values (overrides bryson.*)"),
+    "lqr.r": (INPUT_SIZE, "explicit LQR input weight R [1/V^2]: 2 diagonal or 4 row-major values (overrides bryson.voltage)"),
+}
+
+
+def describe(name: str) -> tuple[str, str]:
+    """(unit, description) of parameter ``name``."""
+    group, _, key = name.partition(".")
+    if group in GROUPS:
+        meta = {f.name: f.metadata for f in fields(GROUPS[group])}[key]
+        return meta["unit"], meta["description"]
+    if name in SCALARS:
+        return SCALARS[name]
+    return "-", WEIGHTS[name][1]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    rate: float
+    feedforward: bool
+    bryson: BrysonLimits
+    estimator: EstimatorConfig
+    failsafe: FailsafeConfig
+    q: np.ndarray | None = None  # explicit weights, None: Bryson's rule
+    r: np.ndarray | None = None
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        q, r = bryson_weights(self.bryson)
+        return (q if self.q is None else self.q), (r if self.r is None else self.r)
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> ControllerConfig:
+        """From flat ``group.name`` keys; ``lqr.q`` / ``lqr.r`` may be missing."""
+        known = {f"{g}.{f.name}" for g, c in GROUPS.items() for f in fields(c)} | set(SCALARS) | set(WEIGHTS)
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown controller parameter(s): {', '.join(unknown)}")
+        missing = sorted(known - set(WEIGHTS) - set(values))
+        if missing:
+            raise ValueError(f"missing controller parameter(s): {', '.join(missing)}")
+        rate = values["rate"]
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0):
+            raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
+        if not isinstance(values["feedforward"], bool):
+            raise ValueError(f"feedforward must be true or false, got {values['feedforward']!r}")
+        groups = {}
+        for prefix, group_cls in GROUPS.items():
+            items = {f.name: values[f"{prefix}.{f.name}"] for f in fields(group_cls)}
+            for name, value in items.items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ValueError(f"{prefix}.{name} must be a number, got {value!r}")
+            groups[prefix] = group_cls(**{k: float(v) for k, v in items.items()})
+        explicit = {}
+        for name, (size, _) in WEIGHTS.items():
+            given = values.get(name)
+            try:
+                explicit[name] = None if given is None else weight_matrix(given, size, name)
+            except (TypeError, ValueError) as error:
+                raise ValueError(f"{name}: {error}") from None
+        return cls(float(rate), values["feedforward"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (how ROS names nested YAML parameters)."""
+    flat = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def read_parameters(path: str | Path, node: str) -> dict[str, Any]:
+    """Flat ``<node>: ros__parameters:`` of a ROS parameters file."""
+    with open(path) as stream:
+        document = yaml.safe_load(stream)
+    try:
+        return flatten(document[node]["ros__parameters"])
+    except (KeyError, TypeError, AttributeError):
+        raise ValueError(f"{path}: expected '{node}: ros__parameters:'") from None
+
+
+def load_controller_config(path: str | Path) -> ControllerConfig:
+    try:
+        return ControllerConfig.from_parameters(read_parameters(path, "controller"))
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
+
+
+def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
+    q, r = config.weights()
+    return design_lqr(params, config.period, q, r)
+
+
+def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
+    """The whole controller: LQR gains, Kalman filter, feedforward and fail-safe."""
+    lqr = design(params, config)
+    f = config.failsafe
+    max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay
+    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age)
+    try:
+        estimator.steady_state(config.period, tuple(estimator.rows))
+    except (ValueError, np.linalg.LinAlgError) as error:
+        raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
+    return ControlLoop(params, lqr, estimator, feedforward_from_model(lqr.a, lqr.b), f, config.feedforward)

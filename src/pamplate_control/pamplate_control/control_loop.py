@@ -1,0 +1,191 @@
+"""One controller period: fuse the new samples, check for faults, compute the valve command.
+
+No ROS here: the controller node feeds it messages converted to floats (times in
+seconds on the node's clock) and publishes what :meth:`ControlLoop.step` returns; the
+closed-loop tests and the benchmark drive the very same object against the batch
+simulator. The law is u = u_ff - K (x_hat - x_ref) per axis, plus the neutral
+voltage, clipped to the valve range. The applied (clipped) voltage drives the
+estimator's prediction; there is no integral action, so nothing can wind up.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pamplate_control import failsafe
+from pamplate_control.estimator import KalmanEstimator
+from pamplate_control.feedforward import ORDER, POSITION_STATES, Feedforward
+from pamplate_control.lqr import LqrDesign
+from pamplate_sim.plant import PlantParams
+
+
+@dataclass
+class Command:
+    """The result of one period."""
+
+    voltage: np.ndarray  # [V] absolute valve voltages (x, y)
+    saturated: np.ndarray  # (2,) bool, the command was clipped
+    mode: int  # failsafe.MODE_*
+    faults: int  # failsafe.FAULT_* bit set
+    message: str
+    estimate: np.ndarray | None  # (10,) state estimate at the period's time; None while reset
+    reference_state: np.ndarray | None  # (10,) x_ref the law used; None while reset
+
+
+@dataclass
+class _Samples:
+    pending: list = field(default_factory=list)  # (stamp, measurement name, value)
+    last_stamp: float | None = None
+    finite: bool = True
+
+
+class ControlLoop:
+    def __init__(
+        self,
+        params: PlantParams,
+        design: LqrDesign,
+        estimator: KalmanEstimator,
+        feedforward: Feedforward,
+        config: failsafe.FailsafeConfig,
+        use_feedforward: bool = True,
+    ):
+        self.params, self.design, self.estimator, self.feedforward = params, design, estimator, feedforward
+        self.config, self.use_feedforward = config, use_feedforward
+        self._touch, self._imu = _Samples(), _Samples()
+        self._touching = False
+        self._reference: tuple[float, np.ndarray] | None = None
+        self._applied = np.zeros(2)  # [V off neutral] command held since the last period
+        self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (since [s], applied), newest first
+        self._running_since: float | None = None  # estimator start time; None while reset
+        self._last_step: float | None = None
+
+    # Samples ------------------------------------------------------------------------
+
+    def touchscreen(self, x_stamp: float, y_stamp: float, touching: bool, x: float, y: float) -> None:
+        self._touching = bool(touching)
+        self._touch.last_stamp = max(x_stamp, y_stamp)
+        self._touch.finite = not touching or (math.isfinite(x) and math.isfinite(y))
+        if touching and self._touch.finite:
+            self._touch.pending += [(x_stamp, "touch_x", x), (y_stamp, "touch_y", y)]
+
+    def imu(self, stamp: float, gyro, accel) -> None:
+        """``gyro`` [rad/s] and ``accel`` [m/s^2]: (x, y, z) in the IMU frame (REP-103)."""
+        values = (("gyro_x", gyro[0]), ("gyro_y", gyro[1]), ("accel_x", accel[0]), ("accel_y", accel[1]))
+        self._imu.last_stamp = stamp
+        self._imu.finite = all(math.isfinite(v) for v in (*gyro, *accel))
+        if self._imu.finite:
+            # The sensor's low-pass filter shows the plate as it was about imu_delay earlier.
+            seen = stamp - self.estimator.config.imu_delay
+            self._imu.pending += [(seen, name, value) for name, value in values]
+
+    def reference(self, stamp: float, derivatives: np.ndarray) -> None:
+        """Set-point for ``stamp``: (ORDER+1, 2) position and its derivatives up to the snap."""
+        self._reference = (stamp, np.asarray(derivatives, dtype=float).reshape(ORDER + 1, 2))
+
+    def set_design(self, design: LqrDesign) -> None:
+        self.design = design
+
+    # One period -----------------------------------------------------------------------
+
+    def step(self, now: float) -> Command:
+        dt = 0.0 if self._last_step is None else now - self._last_step
+        self._last_step = now
+        derivatives = self._reference_at(now)
+        faults, reasons = failsafe.assess(
+            now,
+            self.config,
+            failsafe.SensorView(self._touch.last_stamp, self._touch.finite),
+            failsafe.SensorView(self._imu.last_stamp, self._imu.finite),
+            self._touching,
+            bool(np.all(np.isfinite(derivatives))),
+        )
+        if faults:
+            return self._neutral(now, faults, reasons)
+        if self._running_since is None:
+            self._running_since = now
+        else:
+            self.estimator.predict(dt, self._applied)
+        self._fuse(now)
+        estimate = self.estimator.x
+        bad, reasons = failsafe.estimate_faults(
+            estimate, self.params.plate_width / 2, self.params.plate_length / 2
+        )
+        if bad:
+            return self._neutral(now, bad, reasons)
+        x_ref, u_ff = self._reference_state(derivatives)
+        if now - self._running_since < self.config.warmup:
+            self._applied = np.zeros(2)
+            return self._command(self._applied, failsafe.MODE_WAITING, 0, "estimator settling", x_ref)
+        u = u_ff - self.design.gain @ (estimate - x_ref)
+        p = self.params
+        voltage = np.clip(p.valve_neutral_voltage + u, p.valve_min_voltage, p.valve_max_voltage)
+        self._applied = voltage - p.valve_neutral_voltage
+        message = "" if self._reference_fresh(now) else "reference stale: holding its last position"
+        saturated = voltage != p.valve_neutral_voltage + u
+        return self._command(self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated)
+
+    def _fuse(self, now: float) -> None:
+        inputs, end = [], now
+        for since, u in self._history:
+            inputs.append((end - since, u))
+            end = since
+        inputs = inputs or [(0.0, self._applied)]
+        for samples in (self._touch, self._imu):
+            for stamp, name, value in samples.pending:
+                age = max(0.0, now - stamp)
+                if age <= self.estimator.max_age:
+                    self.estimator.update(name, value, age, inputs)
+            samples.pending.clear()
+
+    def _reference_fresh(self, now: float) -> bool:
+        return self._reference is None or now - self._reference[0] <= self.config.reference_timeout
+
+    def _reference_at(self, now: float) -> np.ndarray:
+        """The set-point carried forward to ``now`` (Taylor series); held still once stale."""
+        if self._reference is None:
+            return np.zeros((ORDER + 1, 2))
+        stamp, d = self._reference
+        if not self._reference_fresh(now):
+            held = np.zeros_like(d)
+            held[0] = d[0]
+            return held
+        h = max(0.0, now - stamp)
+        out = np.zeros_like(d)
+        for k in range(ORDER + 1):
+            for j in range(k, ORDER + 1):
+                out[k] += d[j] * h ** (j - k) / math.factorial(j - k)
+        return out
+
+    def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.use_feedforward:
+            return self.feedforward.reference(derivatives)
+        x_ref = np.zeros(self.estimator.x.size)
+        x_ref[list(POSITION_STATES)] = derivatives[0]
+        return x_ref, np.zeros(2)
+
+    def _neutral(self, now: float, faults: int, reasons: list[str]) -> Command:
+        """Valves neutral, estimator reset; it restarts (with a warm-up) once the faults clear."""
+        self.estimator.reset()
+        self._running_since = None
+        for samples in (self._touch, self._imu):
+            samples.pending.clear()
+        self._applied = np.zeros(2)
+        waiting = self._touch.last_stamp is None or self._imu.last_stamp is None
+        mode = failsafe.MODE_WAITING if waiting else failsafe.MODE_FAILSAFE
+        return self._command(self._applied, mode, faults, "; ".join(reasons), None)
+
+    def _command(self, applied, mode, faults, message, x_ref, saturated=None) -> Command:
+        self._history.appendleft((self._last_step, applied.copy()))
+        return Command(
+            voltage=self.params.valve_neutral_voltage + applied,
+            saturated=np.zeros(2, bool) if saturated is None else saturated,
+            mode=mode,
+            faults=faults,
+            message=message,
+            estimate=None if x_ref is None else self.estimator.x.copy(),
+            reference_state=x_ref,
+        )

@@ -1,0 +1,195 @@
+"""The controller node: sensor topics in, valve command, state estimate and status out.
+
+Wiring only; the law, the estimator and the fail-safe are in
+:class:`pamplate_control.control_loop.ControlLoop`. Parameters: ``plant.*`` (shared,
+from plant.yaml) and those of config/controller.yaml; a run-time change is validated
+by designing the new controller first, and refused with the reason if that fails.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import pamplate_topics as topics
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from pamplate_control.config import WEIGHTS, ControllerConfig, build_loop, describe, design
+from pamplate_control.feedforward import ORDER
+from pamplate_control.node_parameters import current, declare, installed_defaults
+from pamplate_control.timing import LoopTiming
+from pamplate_sim.plant import STATE_NAMES
+from pamplate_sim.plant_parameters import declare_plant_parameters
+
+#: Parameters whose change only needs new gains; any other change restarts the estimator.
+GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward")
+DIAGNOSTICS_PERIOD = 1.0  # [s]
+
+
+def seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("controller", **kwargs)
+        self.plant = declare_plant_parameters(self, on_change=self._plant_changed)
+        defaults = installed_defaults("controller", "controller.yaml")
+        declare(self, defaults, describe, optional_arrays=tuple(WEIGHTS))
+        self._names = tuple(defaults) + tuple(n for n in WEIGHTS if n not in defaults)
+        self.config = ControllerConfig.from_parameters(current(self, self._names))
+        self.loop = build_loop(self.plant, self.config)
+        self._pending: tuple[ControllerConfig, object] | None = None
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+
+        self._valve = self.create_publisher(topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, topics.VALVE_COMMAND.qos)
+        self._status = self.create_publisher(
+            topics.CONTROLLER_STATUS.type, topics.CONTROLLER_STATUS.name, topics.CONTROLLER_STATUS.qos
+        )
+        self._estimate = self.create_publisher(
+            topics.STATE_ESTIMATE.type, topics.STATE_ESTIMATE.name, topics.STATE_ESTIMATE.qos
+        )
+        self._diagnostics = self.create_publisher(
+            topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos
+        )
+        self.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, self._on_touch, topics.TOUCHSCREEN.qos)
+        self.create_subscription(topics.IMU.type, topics.IMU.name, self._on_imu, topics.IMU.qos)
+        self.create_subscription(topics.REFERENCE.type, topics.REFERENCE.name, self._on_reference, topics.REFERENCE.qos)
+        self._sequence = 0
+        self._last = None
+        self.timing = LoopTiming()
+        self._timer = self.create_timer(self.config.period, self._tick)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self.get_logger().info(
+            f"LQR at {self.config.rate:g} Hz, closed-loop |z| max {np.abs(self.loop.design.closed_loop_poles).max():.4f}"
+        )
+
+    # Parameters ---------------------------------------------------------------------
+
+    def _validate(self, changed) -> SetParametersResult:
+        mine = {p.name: p for p in changed if p.name in self._names}
+        if not mine:
+            return SetParametersResult(successful=True)
+        values = current(self, self._names)
+        for name, parameter in mine.items():
+            value = parameter.value
+            values[name] = value.tolist() if hasattr(value, "tolist") else value
+        try:
+            config = ControllerConfig.from_parameters(values)
+            gains_only = all(n.startswith(GAIN_ONLY) for n in mine)
+            candidate = design(self.plant, config) if gains_only else build_loop(self.plant, config)
+        except ValueError as error:
+            self.get_logger().error(f"refused {', '.join(mine)}: {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        self._pending = (config, candidate)
+        return SetParametersResult(successful=True)
+
+    def _apply(self, changed) -> None:
+        if self._pending is None:
+            return
+        config, candidate = self._pending
+        self._pending = None
+        if isinstance(candidate, type(self.loop)):
+            self.loop = candidate
+        else:
+            self.loop.set_design(candidate)
+            self.loop.use_feedforward = config.feedforward
+        if config.rate != self.config.rate:
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(config.period, self._tick)
+            self.timing.restart()
+        self.config = config
+        poles = np.abs(self.loop.design.closed_loop_poles).max()
+        self.get_logger().info(f"new controller in use: {config.rate:g} Hz, closed-loop |z| max {poles:.4f}")
+
+    def _plant_changed(self, plant) -> None:
+        try:
+            loop = build_loop(plant, self.config)
+        except ValueError as error:
+            self.get_logger().error(f"plant parameters changed, but no controller for them: {error}; keeping the old one")
+            return
+        self.plant, self.loop = plant, loop
+
+    # Topics -------------------------------------------------------------------------
+
+    def _on_touch(self, msg) -> None:
+        self.loop.touchscreen(seconds(msg.x_stamp), seconds(msg.y_stamp), msg.touching, msg.x, msg.y)
+
+    def _on_imu(self, msg) -> None:
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self.loop.imu(seconds(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z))
+
+    def _on_reference(self, msg) -> None:
+        values = [msg.x, msg.y, msg.x_dot, msg.y_dot, msg.x_ddot, msg.y_ddot, msg.x_jerk, msg.y_jerk, msg.x_snap, msg.y_snap]
+        self.loop.reference(seconds(msg.header.stamp), np.reshape(values, (ORDER + 1, 2)))
+
+    def _tick(self) -> None:
+        started = time.perf_counter()
+        stamp = self.get_clock().now()
+        command = self.loop.step(stamp.nanoseconds * 1e-9)
+        header_stamp = stamp.to_msg()
+        self._publish_valves(command.voltage, header_stamp)
+        status = ControllerStatus(controller="lqr", mode=command.mode, faults=command.faults, message=command.message)
+        status.header.stamp = header_stamp
+        status.saturated_x, status.saturated_y = (bool(s) for s in command.saturated)
+        self._status.publish(status)
+        if command.estimate is not None:
+            estimate = PlateState(**{name: float(v) for name, v in zip(STATE_NAMES, command.estimate, strict=True)})
+            estimate.header.stamp, estimate.header.frame_id = header_stamp, topics.PLATE_FRAME
+            self._estimate.publish(estimate)
+        self._last = command
+        self.timing.record(started, time.perf_counter())
+
+    def _publish_valves(self, voltage, stamp) -> None:
+        msg = ValveCommand(valve_x=float(voltage[0]), valve_y=float(voltage[1]), sequence=self._sequence)
+        msg.header.stamp = stamp
+        self._valve.publish(msg)
+        self._sequence = (self._sequence + 1) % 2**32
+
+    def publish_neutral(self) -> None:
+        """Valves to neutral (on the way out)."""
+        neutral = self.plant.valve_neutral_voltage
+        self._publish_valves((neutral, neutral), self.get_clock().now().to_msg())
+
+    def _publish_diagnostics(self) -> None:
+        summary = self.timing.summary()
+        status = DiagnosticStatus(name="controller: control loop", hardware_id="pamplate")
+        last = self._last
+        healthy = last is not None and last.mode == ControllerStatus.MODE_ACTIVE
+        status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
+        status.message = "active" if healthy else (last.message if last is not None else "not started")
+        status.values = [KeyValue(key=f"{k} [ms]", value=f"{v * 1e3:.4f}") for k, v in summary.items()]
+        status.values += [
+            KeyValue(key="rate [Hz]", value=f"{self.config.rate:g}"),
+            KeyValue(key="commands sent", value=str(self._sequence)),
+        ]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as error:
+        print(f"controller: bad parameter: {error}", file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if node is not None:
+            if rclpy.ok():
+                node.publish_neutral()
+            node.destroy_node()
+        rclpy.try_shutdown()

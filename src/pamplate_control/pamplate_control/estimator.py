@@ -1,0 +1,196 @@
+"""Kalman filter for the 10-element plant state from asynchronous sensor samples.
+
+No ROS here. The filter runs on the controller's clock: :meth:`KalmanEstimator.predict`
+propagates mean and covariance over the elapsed period with the valve command that was
+actually applied (after saturation); each sensor sample then updates the estimate as a
+scalar measurement, one at a time (the sensor noises are independent, so this equals
+the joint update). The touchscreen's X and Y, and the IMU, carry their own sample
+instants: a sample taken ``age`` seconds before the filter time is compared with the
+state retrodicted to that instant,
+
+    x(t - age) = Phi(-age) (x(t) - Gamma(age) u),
+
+with the valve commands actually held over that interval (one Gamma per period), so
+its row is ``c Phi(-age)`` (process noise over ``age`` neglected, as in measurement
+retrodiction). A missing sample is simply not applied; the covariance grows until the
+next one. In steady state, with every sample on time, this is the stationary filter
+of ``control.dlqe`` (:meth:`KalmanEstimator.steady_state`, checked by the tests).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import control
+import numpy as np
+from scipy.linalg import expm
+
+from pamplate_sim.plant import STATE_SIZE
+
+#: Discretizations are cached per elapsed time rounded to this step [s].
+TIME_QUANTUM = 1e-4
+
+
+def _doc(unit: str, description: str):
+    return field(metadata={"unit": unit, "description": description})
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise model of the filter (standard deviations and densities) and the IMU's lag."""
+
+    touch_position: float = _doc("m", "touchscreen position noise per sample (std)")
+    gyro_rate: float = _doc("rad/s", "gyro noise per sample (std), bias included")
+    accelerometer: float = _doc("m/s^2", "accelerometer noise per sample (std), vibration included")
+    ball_acceleration: float = _doc("m/s^2/sqrt(Hz)", "unmodelled ball acceleration (friction, bumps), density")
+    plate_angular_acceleration: float = _doc("rad/s^2/sqrt(Hz)", "unmodelled plate torque, density")
+    pressure_rate: float = _doc("Pa/s/sqrt(Hz)", "unmodelled valve and muscle dynamics, density")
+    initial_position: float = _doc("m", "std of the ball position when the filter (re)starts")
+    initial_velocity: float = _doc("m/s", "std of the ball velocity when the filter (re)starts")
+    initial_angle: float = _doc("rad", "std of the plate angle when the filter (re)starts")
+    initial_angular_rate: float = _doc("rad/s", "std of the plate rate when the filter (re)starts")
+    initial_pressure_difference: float = _doc("Pa", "std of the pressure difference when the filter (re)starts")
+    imu_delay: float = _doc("s", "delay of the IMU's low-pass filter, added to each IMU sample's age (1/(2 pi f_c))")
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            positive = name != "imu_delay"
+            if not (np.isfinite(value) and (value > 0 if positive else value >= 0)):
+                raise ValueError(f"estimator.{name} must be {'positive' if positive else '>= 0'}, got {value}")
+
+    def process_density(self) -> np.ndarray:
+        """Diagonal spectral density of the continuous process noise, in state order."""
+        ball, plate, pressure = self.ball_acceleration**2, self.plate_angular_acceleration**2, self.pressure_rate**2
+        return np.array([0.0, ball, 0.0, ball, 0.0, plate, 0.0, plate, pressure, pressure])
+
+    def initial_covariance(self) -> np.ndarray:
+        axis = (self.initial_position, self.initial_velocity)
+        plate = (self.initial_angle, self.initial_angular_rate)
+        std = np.array([*axis, *axis, *plate, *plate, *(self.initial_pressure_difference,) * 2])
+        return np.diag(std**2)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A scalar measurement: row ``c`` on the state and its noise standard deviation."""
+
+    name: str
+    c: np.ndarray
+    std: float
+
+
+def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measurement]:
+    """The rig's sensors as rows on the state (REP-103 IMU axes, plate frame)."""
+
+    def row(entries: dict[int, float]) -> np.ndarray:
+        c = np.zeros(STATE_SIZE)
+        for index, value in entries.items():
+            c[index] = value
+        return c
+
+    return {
+        m.name: m
+        for m in (
+            Measurement("touch_x", row({0: 1.0}), config.touch_position),
+            Measurement("touch_y", row({2: 1.0}), config.touch_position),
+            # angular_velocity.x = theta_y_dot, angular_velocity.y = -theta_x_dot
+            Measurement("gyro_x", row({7: 1.0}), config.gyro_rate),
+            Measurement("gyro_y", row({5: -1.0}), config.gyro_rate),
+            # specific force on the tilted plate: a_x = g sin(theta_x), a_y = g sin(theta_y)
+            Measurement("accel_x", row({4: gravity}), config.accelerometer),
+            Measurement("accel_y", row({6: gravity}), config.accelerometer),
+        )
+    }
+
+
+class KalmanEstimator:
+    """Time-varying Kalman filter on the continuous linear model (A, B).
+
+    Internally the state is scaled by the initial standard deviations (metres next to
+    pascals would put 14 decades between covariance entries and break the update
+    numerically); :attr:`x` and :attr:`p` are in SI units.
+    """
+
+    def __init__(self, a: np.ndarray, b: np.ndarray, config: EstimatorConfig, gravity: float, max_age: float):
+        self.config, self.max_age = config, max_age
+        self.rows = measurements(config, gravity)
+        self._scale = np.sqrt(np.diag(config.initial_covariance()))
+        s = self._scale
+        self.a = np.asarray(a) / s[:, None] * s[None, :]
+        self.b = np.asarray(b) / s[:, None]
+        self._c = {name: m.c * s for name, m in self.rows.items()}
+        n, m = self.b.shape
+        self._density = np.diag(config.process_density() / s**2)
+        self._augmented = np.zeros((n + m, n + m))
+        self._augmented[:n, :n], self._augmented[:n, n:] = self.a, self.b
+        self._discretized = lru_cache(maxsize=512)(self._discretize)
+        self.reset()
+
+    @property
+    def x(self) -> np.ndarray:
+        """State estimate (10,) in SI units."""
+        return self._x * self._scale
+
+    @property
+    def p(self) -> np.ndarray:
+        """Covariance of the estimate (10, 10) in SI units."""
+        return self._p * np.outer(self._scale, self._scale)
+
+    def reset(self) -> None:
+        """Forget the estimate: mean zero, the configured initial covariance."""
+        self._x = np.zeros(STATE_SIZE)
+        self._p = np.eye(STATE_SIZE)
+
+    def _discretize(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Phi(dt), Gamma(dt), process covariance Qd(dt) (Van Loan) and Phi(-dt) for dt = steps * quantum."""
+        dt = steps * TIME_QUANTUM
+        n = STATE_SIZE
+        both = expm(self._augmented * dt)
+        phi, gamma = both[:n, :n], both[:n, n:]
+        van_loan = np.zeros((2 * n, 2 * n))
+        van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -self.a, self._density, self.a.T
+        blocks = expm(van_loan * dt)
+        q = phi @ blocks[:n, n:]
+        return phi, gamma, (q + q.T) / 2, np.linalg.inv(phi)
+
+    def predict(self, dt: float, u: np.ndarray) -> None:
+        """Propagate over ``dt`` [s] with the valve voltage off neutral ``u`` held (ZOH)."""
+        phi, gamma, q, _ = self._discretized(max(0, round(dt / TIME_QUANTUM)))
+        self._x = phi @ self._x + gamma @ u
+        p = phi @ self._p @ phi.T + q
+        self._p = (p + p.T) / 2
+
+    def update(self, name: str, value: float, age: float, inputs: Sequence[tuple[float, np.ndarray]]) -> float:
+        """Fuse one sample taken ``age`` [s] before the filter time. Returns the innovation.
+
+        ``inputs``: the valve commands held over the recent past, newest first, as
+        (duration [s], u [V off neutral]); the last one is taken to extend as far back
+        as needed.
+        """
+        state, back = self._x, np.eye(STATE_SIZE)
+        remaining = age
+        for k, (duration, u) in enumerate(inputs):
+            step = remaining if k == len(inputs) - 1 else min(duration, remaining)
+            if step <= 0:
+                break
+            _, gamma, _, phi_back = self._discretized(round(step / TIME_QUANTUM))
+            state, back = phi_back @ (state - gamma @ u), phi_back @ back
+            remaining -= step
+        h = self._c[name] @ back
+        innovation = value - self._c[name] @ state
+        ph = self._p @ h
+        gain = ph / (h @ ph + self.rows[name].std ** 2)
+        self._x = self._x + gain * innovation
+        self._p = self._p - np.outer(gain, ph)
+        return innovation
+
+    def steady_state(self, period: float, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``control.dlqe`` at ``period`` with ``names`` all sampled each period: (gain L, prior P, poles)."""
+        phi, _, q, _ = self._discretized(round(period / TIME_QUANTUM))
+        c = np.array([self._c[n] for n in names])
+        r = np.diag([self.rows[n].std ** 2 for n in names])
+        gain, prior, poles = control.dlqe(phi, np.eye(STATE_SIZE), c, q, r)
+        s = self._scale
+        return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)

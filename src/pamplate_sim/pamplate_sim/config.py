@@ -1,0 +1,71 @@
+"""Frozen configuration dataclasses built from YAML/ROS parameter mappings (no ROS).
+
+Each field carries its unit and description as metadata (``doc``), which is what the
+ROS parameter descriptors show; ``from_mapping`` converts and type-checks a mapping and
+names the offending parameter ``<prefix>.<field>`` in every error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+
+def doc(unit: str, description: str, read_only: bool = False) -> dict[str, Any]:
+    """Field metadata; ``read_only`` parameters cannot change once the node runs."""
+    return {"unit": unit, "description": description, "read_only": read_only}
+
+
+def qualified(prefix: str, name: str) -> str:
+    """The ROS parameter name of field ``name`` under ``prefix`` (empty: top level)."""
+    return f"{prefix}.{name}" if prefix else name
+
+
+def from_mapping(cls, prefix: str, values: Mapping[str, Any]):
+    """Build the frozen config ``cls`` from a mapping; ValueError naming ``prefix.<field>``."""
+    names = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ValueError(f"unknown parameter(s): {', '.join(qualified(prefix, n) for n in unknown)}")
+    missing = sorted(set(names) - set(values))
+    if missing:
+        raise ValueError(f"missing parameter(s): {', '.join(qualified(prefix, n) for n in missing)}")
+    converted = {}
+    for name, value in values.items():
+        kind = names[name].type
+        where = qualified(prefix, name)
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError(f"{where} must be true or false, got {value!r}")
+            converted[name] = value
+        elif kind == "int":
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{where} must be an integer, got {value!r}")
+            converted[name] = int(value)
+        elif kind == "float":
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise ValueError(f"{where} must be a number, got {value!r}")
+            converted[name] = float(value)
+        else:  # a 3-vector
+            vector = np.asarray(value, dtype=float) if isinstance(value, (list, tuple, np.ndarray)) else None
+            if vector is None or vector.shape != (3,):
+                raise ValueError(f"{where} must be a list of 3 numbers, got {value!r}")
+            converted[name] = tuple(float(v) for v in vector)
+    return cls(**converted)
+
+
+def check_values(prefix: str, config: Any, positive: tuple[str, ...], non_negative: tuple[str, ...] = ()) -> None:
+    """Every field finite, the named ones > 0 or >= 0; ValueError naming the parameter."""
+    for f in fields(config):
+        value = np.asarray(getattr(config, f.name), dtype=float)
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{qualified(prefix, f.name)} must be finite, got {getattr(config, f.name)}")
+    for name in positive:
+        if getattr(config, name) <= 0:
+            raise ValueError(f"{qualified(prefix, name)} must be positive, got {getattr(config, name)}")
+    for name in non_negative:
+        if getattr(config, name) < 0:
+            raise ValueError(f"{qualified(prefix, name)} must be >= 0, got {getattr(config, name)}")

@@ -1,0 +1,27 @@
+"""ROS parameters ``plant.<field>`` for every PlantParams field (all nodes share them).
+
+Defaults come from the installed ``share/pamplate_sim/config/plant.yaml`` (the same
+file as ``config/plant.yaml``), so each physical value is written once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from rclpy.node import Node
+
+from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
+from pamplate_sim.plant import PlantParams
+
+PLANT_YAML = "plant.yaml"
+
+
+def declare_plant_parameters(node: Node, on_change: Callable[[PlantParams], None] | None = None) -> PlantParams:
+    """Declare ``plant.*`` with descriptors and return the validated PlantParams.
+
+    Raises ValueError naming the parameter when a value is bad. A run-time change that
+    would make the set invalid is refused with the reason; an accepted one is passed to
+    ``on_change`` (optional).
+    """
+    defaults = ros_parameters(installed_config(PLANT_YAML), "/**")["plant"]
+    return declare_dataclass_parameters(node, "plant", PlantParams, defaults, on_change)

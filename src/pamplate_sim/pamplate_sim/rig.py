@@ -1,0 +1,257 @@
+"""The simulated rig (no ROS): one plant, its sensors on their own clocks, the valve command.
+
+:meth:`SimulatedRig.advance_to` integrates the plant up to a time and returns the
+sensor samples that fell due on the way, in time order, each computed from the plant
+state at its own instant: a touchscreen cycle k samples X at k/rate and Y
+``x_to_y_delay`` later; the IMU samples at j/rate. The valve command is held from the
+instant it arrives for ``command_timeout`` seconds, then the valves go neutral (as the
+firmware's watchdog does). The simulator node only turns these into messages.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pamplate_sim.batch import MAX_STEP, BatchPlant
+from pamplate_sim.config import check_values, doc, from_mapping
+from pamplate_sim.plant import STATE_SIZE, PlantParams
+from pamplate_sim.sensors import ImuConfig, ImuModel, ImuReading, TouchReading, TouchscreenConfig, TouchscreenModel
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """The simulator node's own parameters (sensors: touchscreen.*, imu.*; physics: plant.*)."""
+
+    real_time_factor: float = field(
+        metadata=doc(
+            "-", "simulated s per wall s; 1 = real time, 0 = as fast as possible; != 1 publishes /clock", read_only=True
+        )
+    )
+    integration_step: float = field(metadata=doc("s", "fixed RK4 step, at most 1 ms", read_only=True))
+    command_timeout: float = field(metadata=doc("s", "a valve command is held this long, then valves neutral"))
+    diagnostics_period: float = field(metadata=doc("s", "simulated time between /diagnostics messages"))
+    seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
+    initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
+    initial_y: float = field(metadata=doc("m", "ball y after start-up and sim/reset"))
+
+    def __post_init__(self) -> None:
+        check_values(
+            "",
+            self,
+            positive=("integration_step", "command_timeout", "diagnostics_period"),
+            non_negative=("real_time_factor",),
+        )
+        if self.integration_step > MAX_STEP:
+            raise ValueError(f"integration_step must be at most {MAX_STEP} s, got {self.integration_step}")
+        if self.seed < -1:
+            raise ValueError(f"seed must be -1 (fresh) or >= 0, got {self.seed}")
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> SimulatorConfig:
+        return from_mapping(cls, "", values)
+
+    @property
+    def publishes_clock(self) -> bool:
+        return self.real_time_factor != 1.0
+
+
+@dataclass(frozen=True)
+class TouchSample:
+    x_time: float  # [s] simulated time of the X sample
+    y_time: float  # [s] of the Y sample (and the pressure)
+    reading: TouchReading  # one plant: arrays of length 1
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    time: float  # [s]
+    reading: ImuReading  # (1, 3) arrays
+    state: np.ndarray  # (10,) true plant state at that instant
+
+
+class SimulatedRig:
+    """One plant with a touchscreen, an IMU and a held valve command; times in simulated seconds."""
+
+    def __init__(
+        self,
+        params: PlantParams,
+        touch: TouchscreenConfig,
+        imu: ImuConfig,
+        config: SimulatorConfig,
+        rng: np.random.Generator,
+    ):
+        self.config = config
+        self.plant = BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=config.integration_step)
+        self.touchscreen = TouchscreenModel(touch, params, rng)
+        self.imu = ImuModel(imu, params, rng)
+        self._touch_cycle = 0
+        self._imu_index = 0
+        self._x_state: np.ndarray | None = None  # state at the pending cycle's X instant
+        self._command = self.neutral
+        self._command_time = -math.inf
+        self.commands_accepted = 0
+        self.commands_rejected = 0
+        error = self.place_ball(config.initial_x, config.initial_y, 0.0, 0.0)
+        if error:
+            raise ValueError(f"initial_x, initial_y: {error}")
+
+    # Parameters ----------------------------------------------------------------------
+
+    @property
+    def params(self) -> PlantParams:
+        return self.plant.params
+
+    @property
+    def neutral(self) -> np.ndarray:
+        return np.full(2, self.plant.params.valve_neutral_voltage)
+
+    def set_params(self, params: PlantParams) -> None:
+        """New physics from now on (the state is kept)."""
+        self.plant.params = params
+        self.touchscreen.params = params
+        self.imu.params = params
+
+    def set_sensor_configs(self, touch: TouchscreenConfig | None = None, imu: ImuConfig | None = None) -> None:
+        if touch is not None:
+            self.touchscreen.config = touch
+        if imu is not None:
+            self.imu = ImuModel(imu, self.params, self.imu.rng)
+
+    # Time and the valve command ------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return self.plant.t
+
+    @property
+    def state(self) -> np.ndarray:
+        """True state (10,) now (a copy)."""
+        return self.plant.state[0].copy()
+
+    @property
+    def ball_on_plate(self) -> bool:
+        return not bool(self.plant.left_plate[0])
+
+    def command(self, u: np.ndarray) -> bool:
+        """Take valve voltages u (2,) [V] from now on; a non-finite one is refused (False)."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            self.commands_rejected += 1
+            return False
+        self._command = u.copy()
+        self._command_time = self.time
+        self.commands_accepted += 1
+        return True
+
+    @property
+    def command_age(self) -> float:
+        """Simulated seconds since the last accepted command (inf before the first)."""
+        return self.time - self._command_time
+
+    @property
+    def command_stale(self) -> bool:
+        return self.command_age > self.config.command_timeout
+
+    @property
+    def applied_input(self) -> np.ndarray:
+        """Valve voltages acting on the plant now: the held command, or neutral once stale."""
+        return self.neutral if self.command_stale else self._command
+
+    def next_sample_time(self) -> float:
+        """Simulated time of the next sensor sample."""
+        return min(self._next_touch_time(), self._imu_time(self._imu_index))
+
+    def advance_to(self, t_end: float) -> list[TouchSample | ImuSample]:
+        """Integrate to ``t_end`` (s); returns the samples due up to it, oldest first."""
+        samples: list[TouchSample | ImuSample] = []
+        while True:
+            t_touch, t_imu = self._next_touch_time(), self._imu_time(self._imu_index)
+            t_next = min(t_touch, t_imu)
+            if t_next > t_end + 1e-12:
+                break
+            self._integrate_to(t_next)
+            if t_touch <= t_imu:
+                sample = self._touch_event(t_touch)
+                if sample is not None:
+                    samples.append(sample)
+            else:
+                samples.append(self._imu_event(t_imu))
+        self._integrate_to(t_end)
+        return samples
+
+    def _integrate_to(self, t: float) -> None:
+        # Split at the instant a held command runs out, so neutral starts on time.
+        expiry = self._command_time + self.config.command_timeout
+        if self.time < expiry < t:
+            self.plant.advance(self._command[None], expiry - self.time)
+        if t > self.time:
+            self.plant.advance(self.applied_input[None], t - self.time)
+
+    def _next_touch_time(self) -> float:
+        start = self._touch_cycle / self.touchscreen.config.rate
+        return start if self._x_state is None else start + self.touchscreen.config.x_to_y_delay
+
+    def _imu_time(self, index: int) -> float:
+        return index / self.imu.config.rate
+
+    def _touch_event(self, t: float) -> TouchSample | None:
+        if self._x_state is None:
+            self._x_state = self.plant.state.copy()
+            return None
+        x_time = self._touch_cycle / self.touchscreen.config.rate
+        reading = self.touchscreen.sample(self._x_state, self.plant.state)
+        self._x_state = None
+        self._touch_cycle += 1
+        return TouchSample(x_time, t, reading)
+
+    def _imu_event(self, t: float) -> ImuSample:
+        state_dot = self.plant.state_derivative(self.applied_input[None])
+        reading = self.imu.sample(self.plant.state, state_dot, 1.0 / self.imu.config.rate)
+        self._imu_index += 1
+        return ImuSample(t, reading, self.state)
+
+    # The hand of God (services) --------------------------------------------------------
+
+    def push(self, dx: float, dy: float, dvx: float, dvy: float) -> str | None:
+        """Displace and/or kick the ball now; returns why not, or None when done."""
+        values = np.array([dx, dy, dvx, dvy], dtype=float)
+        if not np.all(np.isfinite(values)):
+            return "push values must be finite"
+        if not self.ball_on_plate:
+            return "the ball has left the plate: call sim/place_ball or sim/reset"
+        state = self.state
+        state[[0, 2, 1, 3]] += values
+        if not self._on_plate(state[0], state[2]):
+            return f"the push would put the ball off the plate at ({state[0]:.3f}, {state[2]:.3f}) m"
+        self.plant.set_state(state, which=0)
+        return None
+
+    def place_ball(self, x: float, y: float, vx: float, vy: float) -> str | None:
+        """Level, neutral plate at rest with the ball at (x, y) moving at (vx, vy)."""
+        values = np.array([x, y, vx, vy], dtype=float)
+        if not np.all(np.isfinite(values)):
+            return "position and velocity must be finite"
+        if not self._on_plate(x, y):
+            w, length = self.params.plate_width, self.params.plate_length
+            return f"({x}, {y}) m is off the plate (|x| <= {w / 2}, |y| <= {length / 2})"
+        state = np.zeros(STATE_SIZE)
+        state[[0, 2, 1, 3]] = values
+        self.plant.set_state(state, which=0)
+        self.imu.reset()
+        if self._x_state is not None:  # a cycle half read before the jump is dropped
+            self._x_state = None
+            self._touch_cycle += 1
+        return None
+
+    def reset(self) -> str | None:
+        """Initial ball position, level neutral plate, valve command forgotten; None when done."""
+        self._command, self._command_time = self.neutral, -math.inf
+        return self.place_ball(self.config.initial_x, self.config.initial_y, 0.0, 0.0)
+
+    def _on_plate(self, x: float, y: float) -> bool:
+        return abs(x) <= self.params.plate_width / 2 and abs(y) <= self.params.plate_length / 2

@@ -1,0 +1,235 @@
+"""The simulator node: stands in for the hardware driver (same topics, types and QoS).
+
+Wiring only; the rig (plant, sensors, command hold) is :mod:`pamplate_sim.rig`.
+Real time (``real_time_factor: 1.0``): a 1 ms wall timer advances the plant to the
+elapsed wall time and publishes the samples that fell due, stamped with wall time.
+Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
+as possible: each timer call advances to the next sample instant and publishes
+``/clock`` there (X and IMU at k/200 s, Y 1 ms later).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import numpy as np
+import pamplate_topics as topics
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Header
+
+from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
+from pamplate_sim.plant import STATE_NAMES
+from pamplate_sim.plant_parameters import declare_plant_parameters
+from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
+from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
+
+#: Wall period of the real-time timer [s]: the latency between a sample's instant and its message.
+POLL_PERIOD = 1e-3
+
+
+class SimulatorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("simulator")
+        defaults = ros_parameters(installed_config("simulator.yaml"), "simulator")
+        own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
+        self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config)
+        params = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(p))
+        touch = declare_dataclass_parameters(
+            self,
+            "touchscreen",
+            TouchscreenConfig,
+            defaults["touchscreen"],
+            lambda c: self.rig.set_sensor_configs(touch=c),
+        )
+        imu = declare_dataclass_parameters(
+            self, "imu", ImuConfig, defaults["imu"], lambda c: self.rig.set_sensor_configs(imu=c)
+        )
+        seed = None if self.config.seed < 0 else self.config.seed
+        self.rig = SimulatedRig(params, touch, imu, self.config, np.random.default_rng(seed))
+
+        self.touch_pub = self.create_publisher(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, topics.TOUCHSCREEN.qos)
+        self.imu_pub = self.create_publisher(topics.IMU.type, topics.IMU.name, topics.IMU.qos)
+        self.state_pub = self.create_publisher(topics.STATE_TRUE.type, topics.STATE_TRUE.name, topics.STATE_TRUE.qos)
+        self.diag_pub = self.create_publisher(topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)
+        self.clock_pub = (
+            self.create_publisher(topics.CLOCK.type, topics.CLOCK.name, topics.CLOCK.qos)
+            if self.config.publishes_clock
+            else None
+        )
+        self.create_subscription(
+            topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, self._on_command, topics.VALVE_COMMAND.qos
+        )
+        self.create_service(topics.SIM_PUSH[1], topics.SIM_PUSH[0], self._on_push)
+        self.create_service(topics.SIM_PLACE_BALL[1], topics.SIM_PLACE_BALL[0], self._on_place_ball)
+        self.create_service(topics.SIM_RESET[1], topics.SIM_RESET[0], self._on_reset)
+
+        self._wall_start = time.monotonic()
+        self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: sim t=0 at this wall time
+        self._touch_count = self._imu_count = 0
+        self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
+        self._next_diagnostics = 0.0
+        fast = self.config.real_time_factor == 0.0
+        self.create_timer(0.0 if fast else POLL_PERIOD, self._on_fast_timer if fast else self._on_timer)
+        self.get_logger().info(
+            f"simulating at real_time_factor {self.config.real_time_factor}"
+            + (", publishing /clock" if self.clock_pub else "")
+        )
+
+    # Time ------------------------------------------------------------------------------
+
+    def _wall_target(self) -> float:
+        return (time.monotonic() - self._wall_start) * self.config.real_time_factor
+
+    def _stamp(self, t: float) -> Time:
+        ns = round(t * 1e9) + (0 if self.clock_pub else self._stamp_origin_ns)
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _on_timer(self) -> None:
+        self._advance(self._wall_target())
+
+    def _on_fast_timer(self) -> None:
+        self._advance(self.rig.next_sample_time())
+
+    def _advance(self, t: float) -> None:
+        if t < self.rig.time:
+            return
+        for sample in self.rig.advance_to(t):
+            if isinstance(sample, TouchSample):
+                self._publish_touch(sample)
+            else:
+                self._publish_imu(sample)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))
+        if self.rig.time >= self._next_diagnostics:
+            self._publish_diagnostics()
+            self._next_diagnostics = self.rig.time + self.config.diagnostics_period
+
+    # Publishing ------------------------------------------------------------------------
+
+    def _publish_touch(self, sample: TouchSample) -> None:
+        r = sample.reading
+        msg = Touchscreen()
+        msg.header.stamp = msg.y_stamp = self._stamp(sample.y_time)
+        msg.header.frame_id = topics.PLATE_FRAME
+        msg.x_stamp = self._stamp(sample.x_time)
+        msg.touching = bool(r.touching[0])
+        msg.x, msg.y = float(r.x[0]), float(r.y[0])
+        msg.x_raw, msg.y_raw, msg.pressure_raw = int(r.x_raw[0]), int(r.y_raw[0]), int(r.pressure_raw[0])
+        self.touch_pub.publish(msg)
+        self._touch_count += 1
+
+    def _publish_imu(self, sample: ImuSample) -> None:
+        c = self.rig.imu.config
+        msg = Imu()
+        msg.header.stamp = self._stamp(sample.time)
+        msg.header.frame_id = topics.IMU_FRAME
+        msg.orientation_covariance[0] = -1.0  # no orientation estimate
+        gx, gy, gz = (float(v) for v in sample.reading.gyro[0])
+        ax, ay, az = (float(v) for v in sample.reading.accel[0])
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = gx, gy, gz
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = ax, ay, az
+        for i in (0, 4, 8):
+            msg.angular_velocity_covariance[i] = c.gyro_noise_std**2
+            msg.linear_acceleration_covariance[i] = c.accel_noise_std**2
+        self.imu_pub.publish(msg)
+        self._imu_count += 1
+        state = PlateState()
+        state.header = msg.header
+        state.header.frame_id = topics.PLATE_FRAME
+        for name, value in zip(STATE_NAMES, sample.state, strict=True):
+            setattr(state, name, float(value))
+        self.state_pub.publish(state)
+
+    def _publish_diagnostics(self) -> None:
+        rig = self.rig
+        sim0, wall0, touch0, imu0 = self._diag_window
+        wall = time.monotonic()
+        span = rig.time - sim0
+        status = DiagnosticStatus(name=f"{self.get_name()}: simulated rig", hardware_id="simulator")
+        if not rig.ball_on_plate:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"ball left the plate at t = {rig.plant.left_at[0]:.3f} s: sim/reset or sim/place_ball"
+        elif rig.command_stale:
+            status.level = DiagnosticStatus.WARN
+            status.message = "no valve command within command_timeout: valves neutral"
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = "running"
+        values = {
+            "sim_time [s]": f"{rig.time:.3f}",
+            "real_time_factor_achieved": f"{span / (wall - wall0):.3f}" if wall > wall0 else "nan",
+            "touchscreen_rate [Hz]": f"{(self._touch_count - touch0) / span:.1f}" if span > 0 else "nan",
+            "imu_rate [Hz]": f"{(self._imu_count - imu0) / span:.1f}" if span > 0 else "nan",
+            "command_age [s]": f"{rig.command_age:.3f}",
+            "commands_accepted": str(rig.commands_accepted),
+            "commands_rejected_non_finite": str(rig.commands_rejected),
+            "ball_on_plate": str(rig.ball_on_plate).lower(),
+        }
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
+        self._diag_window = (rig.time, wall, self._touch_count, self._imu_count)
+
+    # Inputs ----------------------------------------------------------------------------
+
+    def _on_command(self, msg) -> None:
+        if self.config.real_time_factor > 0:
+            self._advance(self._wall_target())  # the old command acted until now
+        if not self.rig.command(np.array([msg.valve_x, msg.valve_y])):
+            self.get_logger().warning(
+                f"ignoring a non-finite valve command ({msg.valve_x}, {msg.valve_y}); treated as missing",
+                throttle_duration_sec=1.0,
+            )
+
+    def _on_push(self, request, response):
+        return _answer(response, self.rig.push(request.dx, request.dy, request.dvx, request.dvy), "pushed")
+
+    def _on_place_ball(self, request, response):
+        return _answer(response, self.rig.place_ball(request.x, request.y, request.vx, request.vy), "placed")
+
+    def _on_reset(self, request, response):
+        return _answer(response, self.rig.reset(), "reset")
+
+    def _on_config(self, config: SimulatorConfig) -> None:
+        self.config = config
+        self.rig.config = config
+
+
+def _answer(response, error: str | None, done: str):
+    response.success = error is None
+    response.message = done if error is None else error
+    return response
+
+
+def main(args=None) -> None:
+    # Python's own SIGINT/SIGTERM handling (KeyboardInterrupt between two bytecodes)
+    # instead of rclpy's, which shuts the context down in the middle of a 1 kHz
+    # timer callback and makes its publish() fail.
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.default_int_handler)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = SimulatorNode()
+    except ValueError as error:
+        rclpy.logging.get_logger("simulator").fatal(f"bad parameter: {error}")
+        rclpy.try_shutdown()
+        sys.exit(1)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""Closed loop against the nonlinear batch simulator, sensor models and estimator in the loop.
+
+Margins are stated against what the benchmark measures (bench/bench_control.py):
+settling about 1.5 s from 10 cm, circle RMS error about 1 mm.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+from ros_processes import CONFIG
+
+from pamplate_control.closed_loop import run_rig
+from pamplate_control.config import load_controller_config
+from pamplate_control.failsafe import MODE_ACTIVE, MODE_FAILSAFE
+from pamplate_control.trajectories import Center, Circle, Transition
+from pamplate_sim.plant import load_plant_params
+from pamplate_sim.sensors import load_sensor_configs
+
+PARAMS = load_plant_params(CONFIG / "plant.yaml")
+TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")
+CONTROLLER = load_controller_config(CONFIG / "controller.yaml")
+
+
+def offset(x, y):
+    x0 = np.zeros(10)
+    x0[0], x0[2] = x, y
+    return x0
+
+
+def error(run):
+    return np.hypot(*np.moveaxis(run.states[:, :, [0, 2]] - run.references, -1, 0))
+
+
+def test_from_ten_centimetres_the_ball_stays_on_and_settles():
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [offset(0.1, 0.0), offset(-0.07, 0.07)], 4.0, seed=1)
+    assert not run.left_plate.any()
+    e = error(run)
+    after = run.t >= 3.0  # target 2.0 s (benchmark), margin 1 s
+    assert e[after].max() < 0.005, e[after].max(axis=0)
+    assert np.all(run.modes[run.t > 0.2] == MODE_ACTIVE)
+
+
+def test_circle_is_tracked():
+    circle = Transition(Center(), 0.0, Circle(0.0, 0.0, 0.1, 10.0), 2.0)
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, offset(0.0, 0.0), 14.0, circle, seed=2)
+    assert not run.left_plate.any()
+    e = error(run)[run.t >= 4.0, 0]
+    assert np.sqrt(np.mean(e**2)) < 0.004  # target 5 mm; measured about 1 mm
+    assert e.max() < 0.008
+
+
+def test_feedforward_reduces_the_tracking_error():
+    circle = Circle(0.0, 0.0, 0.1, 5.0)
+    start = offset(0.1, 0.0)
+    runs = [
+        run_rig(PARAMS, replace(CONTROLLER, feedforward=ff), TOUCH, IMU, start, 8.0, circle, seed=3)
+        for ff in (True, False)
+    ]
+    with_ff, without = (np.sqrt(np.mean(error(r)[r.t >= 3.0] ** 2)) for r in runs)
+    assert with_ff < 0.5 * without, (with_ff, without)
+
+
+def test_robust_to_plant_parameter_errors():
+    varied = [
+        replace(PARAMS, ball_mass=PARAMS.ball_mass * 1.3),
+        replace(PARAMS, valve_gain=PARAMS.valve_gain * 0.7),
+        replace(PARAMS, valve_time_constant=PARAMS.valve_time_constant * 1.5),
+    ]
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [offset(0.08, -0.05)] * 3, 5.0, seed=4, plant_params=varied)
+    assert not run.left_plate.any()
+    assert error(run)[run.t >= 4.0].max() < 0.006
+
+
+def test_lifted_ball_goes_neutral_and_the_loop_takes_it_back_when_put_down():
+    def lift(t, plant):
+        if 1.0 <= t < 1.5:  # off the plate: the screen reports no touch; hold it level at rest
+            state = plant.state[0].copy()
+            state[0] = 0.5
+            plant.set_state(state[None])
+        elif 1.5 <= t < 1.51:
+            plant.set_state(offset(0.05, 0.0)[None])
+
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, offset(0.0, 0.0), 5.0, disturb=lift, seed=5)
+    lifted = (run.t > 1.05) & (run.t < 1.5)
+    assert np.all(run.modes[lifted] == MODE_FAILSAFE)
+    np.testing.assert_array_equal(run.voltages[lifted], PARAMS.valve_neutral_voltage)
+    assert np.all(run.modes[run.t > 1.8] == MODE_ACTIVE)
+    assert error(run)[run.t >= 4.5].max() < 0.005
+
+
+def test_stable_with_transport_delays():
+    # Samples reach the controller 8 ms after their instant, commands act 2 ms after the
+    # step: the estimator retrodicts each sample with the commands really held since.
+    run = run_rig(
+        PARAMS, CONTROLLER, TOUCH, IMU, offset(0.08, -0.05), 4.0, seed=6, sensor_delay=0.008, command_delay=0.002
+    )
+    assert not run.left_plate.any()
+    assert error(run)[run.t >= 3.0].max() < 0.005
+    late = run.voltages[run.t >= 3.0, 0] - PARAMS.valve_neutral_voltage
+    assert np.abs(late).max() < 2.0  # no limit cycle between the valve's end stops

@@ -1,0 +1,138 @@
+"""Kalman estimator: steady state equals python-control's dlqe; asynchronous and missing samples."""
+
+import numpy as np
+import pytest
+from ros_processes import CONFIG
+
+from pamplate_control.config import design, load_controller_config
+from pamplate_control.estimator import KalmanEstimator, measurements
+from pamplate_control.feedforward import feedforward_from_model
+from pamplate_control.lqr import discretize
+from pamplate_control.trajectories import Circle
+from pamplate_sim.plant import linear_model, load_plant_params
+
+PARAMS = load_plant_params(CONFIG / "plant.yaml")
+CONFIG_DEFAULT = load_controller_config(CONFIG / "controller.yaml").estimator
+A, B = linear_model(PARAMS)
+T = 0.005
+GAIN = design(PARAMS, load_controller_config(CONFIG / "controller.yaml")).gain
+FF = feedforward_from_model(A, B)
+ALL = ("touch_x", "touch_y", "gyro_x", "gyro_y", "accel_x", "accel_y")
+
+
+def estimator():
+    return KalmanEstimator(A, B, CONFIG_DEFAULT, PARAMS.gravity, max_age=0.1)
+
+
+def test_time_varying_filter_converges_to_the_dlqe_steady_state():
+    kf = estimator()
+    gain, prior, poles = kf.steady_state(T, ALL)
+    assert np.all(np.abs(poles) < 1.0)
+    u = np.zeros(2)
+    for _ in range(3000):
+        kf.predict(T, u)
+        before = kf.p
+        for name in ALL:
+            kf.update(name, 0.0, 0.0, [(T, u)])
+    np.testing.assert_allclose(np.diag(before), np.diag(prior), rtol=1e-5)
+    # dlqe's L is the predictor gain A P C' (C P C' + R)^-1 of the joint update.
+    c = np.array([kf.rows[n].c for n in ALL])
+    r = np.diag([kf.rows[n].std ** 2 for n in ALL])
+    phi, _ = discretize(A, B, T)
+    joint = phi @ before @ c.T @ np.linalg.inv(c @ before @ c.T + r)
+    np.testing.assert_allclose(joint, gain, rtol=1e-4, atol=1e-6 * np.abs(gain).max())
+
+
+def test_measurement_rows_follow_the_imu_axes():
+    rows = measurements(CONFIG_DEFAULT, 9.81)
+    assert rows["gyro_y"].c[5] == -1.0  # angular_velocity.y = -theta_x_dot
+    assert rows["gyro_x"].c[7] == 1.0  # angular_velocity.x = theta_y_dot
+    assert rows["accel_x"].c[4] == pytest.approx(9.81)  # a_x = g sin(theta_x)
+    assert rows["touch_y"].c[2] == 1.0
+
+
+def simulate(kf, seconds, x0, ages=(0.0, 0.001, 0.0), drop=0.0, seed=3, trajectory=None):
+    """Linear plant, stabilized by LQR on the true state, following ``trajectory`` if given.
+
+    Samples are taken with the given ages (touch x, touch y, IMU); returns the estimate
+    errors and the true states.
+    """
+    rng = np.random.default_rng(seed)
+    phi, gamma = discretize(A, B, T)
+    back = {age: discretize(A, B, age) if age > 0 else (np.eye(10), np.zeros((10, 2))) for age in set(ages)}
+    x = np.array(x0, dtype=float)
+    errors, states = [], []
+    std = {n: kf.rows[n].std for n in ALL}
+    for k in range(int(seconds / T)):
+        x_ref, u_ff = FF.reference(trajectory.sample(k * T)) if trajectory else (np.zeros(10), np.zeros(2))
+        u = u_ff - GAIN @ (x - x_ref) + 0.05 * np.array([np.sin(3 * k * T), np.cos(2 * k * T)])
+        x = phi @ x + gamma @ u
+        kf.predict(T, u)
+        for name, age in zip(("touch_x", "touch_y", "gyro"), ages, strict=True):
+            if rng.random() < drop:
+                continue
+            # The state "age" seconds ago, from the exact continuous model with u held.
+            back_phi, back_gamma = back[age]
+            past = np.linalg.solve(back_phi, x - back_gamma @ u)
+            names = (name,) if name != "gyro" else ("gyro_x", "gyro_y", "accel_x", "accel_y")
+            for n in names:
+                kf.update(n, kf.rows[n].c @ past + std[n] * rng.standard_normal(), age, [(T, u)])
+        errors.append(kf.x - x)
+        states.append(x)
+    return np.array(errors), np.array(states)
+
+
+def test_estimate_converges_from_a_wrong_start_to_the_predicted_accuracy():
+    kf = estimator()
+    errors, _ = simulate(kf, 4.0, [0.08, 0.0, -0.05, 0.0, 0.01, 0.0, 0.0, 0.0, 2000.0, 0.0])
+    late = errors[len(errors) // 2 :]
+    sigma = np.sqrt(np.diag(kf.p))
+    for i in (0, 1, 2, 3, 4, 5):
+        rms = np.sqrt(np.mean(late[:, i] ** 2))
+        assert rms < 3 * sigma[i], (i, rms, sigma[i])
+    assert np.sqrt(np.mean(late[:, 0] ** 2)) < 1e-3  # ball position better than 1 mm
+
+
+def test_a_late_sample_is_retrodicted():
+    # Y arrives one period late while the ball circles at 0.13 m/s: taken as current it
+    # would lag the ball by about v * 5 ms = 0.6 mm.
+    circle = Circle(0.0, 0.0, 0.1, 5.0)
+    start = FF.reference(circle.sample(0.0))[0]
+    late = (0.0, 0.005, 0.0)
+    kf_wrong = estimator()
+    kf_wrong.update = _ignore_age(kf_wrong.update)
+    lags = []
+    for kf in (estimator(), kf_wrong):
+        errors, states = simulate(kf, 5.0, start, ages=late, trajectory=circle)
+        # Lag of the y estimate behind the ball: error = -lag * velocity (least squares).
+        e, v = errors[200:, 2], states[200:, 3]
+        lags.append(-np.dot(e, v) / np.dot(v, v))
+    right, wrong = lags
+    assert wrong > 0.002  # most of the 5 ms show up as lag
+    assert abs(right) < 0.2 * wrong, lags
+
+
+def _ignore_age(update):
+    return lambda name, value, age, u: update(name, value, 0.0, u)
+
+
+def test_missing_samples_grow_the_covariance_and_the_filter_recovers():
+    kf = estimator()
+    simulate(kf, 2.0, np.zeros(10))
+    settled = kf.p[0, 0]
+    u = np.zeros(2)
+    for _ in range(10):  # 50 ms without any sample
+        kf.predict(T, u)
+    assert kf.p[0, 0] > 2 * settled
+    errors, _ = simulate(kf, 2.0, np.zeros(10), drop=0.3)  # then 30 % of the samples lost
+    assert np.all(np.isfinite(errors))
+    assert np.sqrt(np.mean(errors[200:, 0] ** 2)) < 1e-3
+
+
+def test_reset_forgets_the_estimate():
+    kf = estimator()
+    kf.update("touch_x", 0.1, 0.0, [(T, np.zeros(2))])
+    assert kf.x[0] == pytest.approx(0.1, abs=1e-3)
+    kf.reset()
+    assert np.all(kf.x == 0)
+    np.testing.assert_allclose(kf.p, CONFIG_DEFAULT.initial_covariance())

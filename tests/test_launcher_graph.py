@@ -1,0 +1,179 @@
+"""The graph description shared by the launcher and the ``ros2 launch`` file, and scenarios."""
+
+from __future__ import annotations
+
+import runpy
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+from pamplate_bringup.launcher import build_scenario, parser
+from pamplate_bringup.scenario import ScenarioError, load_scenarios, parse_scenario
+from ros_processes import CONFIG, share
+
+from pamplate_bringup import graph
+
+LAUNCH_FILE = Path(__file__).resolve().parents[1] / "src/pamplate_bringup/launch/pamplate.launch.py"
+
+
+def test_sim_graph_order_and_files(tmp_path):
+    nodes = graph.nodes("sim", record=Path("/tmp/x/bag"))
+    assert [n.name for n in nodes] == ["recorder", "simulator", "reference", "controller"]
+    assert [n.name for n in graph.stop_order(nodes)] == ["controller", "reference", "recorder", "simulator"]
+    sim = nodes[1]
+    assert (sim.package, sim.executable) == ("pamplate_sim", "simulator")
+    assert sim.ros_arguments(CONFIG, tmp_path) == ["--ros-args", "--params-file", str(CONFIG / "plant.yaml"),
+                                                   "--params-file", str(CONFIG / "simulator.yaml")]
+    recorder = nodes[0]
+    assert recorder.ros_arguments(CONFIG, tmp_path)[-2:] == ["--params-file", str(tmp_path / "recorder.yaml")]
+    assert yaml.safe_load(recorder.overrides_yaml()) == {"recorder": {"ros__parameters": {"output": "/tmp/x/bag"}}}
+
+
+def test_hardware_graph_stops_the_driver_last(tmp_path):
+    nodes = graph.nodes("hardware", port="/dev/ttyACM0")
+    assert [n.name for n in nodes] == ["driver", "reference", "controller"]
+    assert graph.stop_order(nodes)[-1].name == "driver"
+    driver = yaml.safe_load(nodes[0].overrides_yaml())["driver"]["ros__parameters"]
+    assert driver == {"serial": {"port": "/dev/ttyACM0"}}
+
+
+def test_every_config_file_the_graph_names_exists_and_is_installed():
+    for mode in graph.MODES:
+        for spec in graph.nodes(mode, record=Path("bag")):
+            for path in spec.params_files(CONFIG):
+                assert path.is_file(), path
+                assert (share("pamplate_bringup") / "config" / path.name).is_file()
+                if spec.config:
+                    assert spec.name in yaml.safe_load((CONFIG / spec.config).read_text())
+
+
+def test_overrides_win_over_the_node_yaml_as_rcl_reads_them(tmp_path):
+    """The overrides file, last on the command line, beats config/driver.yaml (a ``-p`` would not)."""
+    import rclpy
+
+    overrides = {"serial.port": "/tmp/ttyTEST", "serial.baud": 115200, "commands.max_age": 0.25,
+                 "note": "1.5", "flags": [0.5, 1.0]}
+    (spec,) = [s for s in graph.nodes("hardware", parameters={"driver": overrides}) if s.name == "driver"]
+    spec.write_overrides(tmp_path)
+    context = rclpy.Context()
+    rclpy.init(args=["driver", *spec.ros_arguments(CONFIG, tmp_path)], context=context)
+    try:
+        node = rclpy.create_node("driver", context=context)
+        unset = {"serial.port": "unset", "serial.baud": 1, "commands.max_age": 1.0, "note": "", "flags": [0.0]}
+        for name, value in overrides.items():
+            assert node.declare_parameter(name, unset[name]).value == value, name
+        assert node.declare_parameter("serial.reconnect_period", 9.0).value == yaml.safe_load(
+            (CONFIG / "driver.yaml").read_text())["driver"]["ros__parameters"]["serial"]["reconnect_period"]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_bad_graph_requests_are_refused():
+    with pytest.raises(ValueError, match="mode"):
+        graph.nodes("hover")
+    with pytest.raises(ValueError, match="port"):
+        graph.nodes("sim", port="/dev/ttyACM0")
+    with pytest.raises(ValueError, match="contoller"):
+        graph.nodes("sim", parameters={"contoller": {"rate": 100.0}})
+
+
+def _stub_launch_modules(calls):
+    """Minimal stand-ins for ``launch`` / ``launch_ros`` that record what the file builds."""
+    class Recorded:
+        def __init__(self, *args, **kwargs):
+            self.args, self.kwargs = args, kwargs
+            calls.append(self)
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    modules = {name: types.ModuleType(name) for name in (
+        "launch", "launch.actions", "launch.event_handlers", "launch.events", "launch.substitutions",
+        "launch_ros", "launch_ros.actions")}
+    modules["launch"].LaunchDescription = type("LaunchDescription", (Recorded,), {})
+    for name in ("DeclareLaunchArgument", "EmitEvent", "OpaqueFunction", "RegisterEventHandler"):
+        setattr(modules["launch.actions"], name, type(name, (Recorded,), {}))
+    modules["launch.event_handlers"].OnProcessExit = type("OnProcessExit", (Recorded,), {})
+    modules["launch.events"].Shutdown = type("Shutdown", (Recorded,), {})
+    modules["launch.substitutions"].LaunchConfiguration = LaunchConfiguration
+    modules["launch_ros.actions"].Node = type("Node", (Recorded,), {})
+    return modules
+
+
+@pytest.mark.parametrize("mode, record", [("sim", "/tmp/run/bag"), ("hardware", "")])
+def test_launch_file_starts_what_the_graph_says(monkeypatch, mode, record):
+    calls = []
+    for name, module in _stub_launch_modules(calls).items():
+        monkeypatch.setitem(sys.modules, name, module)
+    description = runpy.run_path(str(LAUNCH_FILE))["generate_launch_description"]()
+    arguments = {c.args[0]: c.kwargs["default_value"] for c in description.args[0]
+                 if type(c).__name__ == "DeclareLaunchArgument"}
+    assert set(arguments) == {"mode", "port", "reference", "record", "config_dir"}
+    opaque = next(c for c in description.args[0] if type(c).__name__ == "OpaqueFunction")
+    context = {**arguments, "mode": mode, "record": record, "reference": "circle", "config_dir": str(CONFIG)}
+    actions = opaque.kwargs["function"](context)
+    started = [a.kwargs for a in actions if type(a).__name__ == "Node"]
+    expected = graph.nodes(mode, record=Path(record) if record else None,
+                           parameters={"reference": {graph.TRAJECTORY_PARAMETER: "circle"}})
+    assert [(n["package"], n["executable"], n["name"]) for n in started] == \
+        [(s.package, s.executable, s.name) for s in expected]
+    for kwargs, spec in zip(started, expected, strict=True):
+        assert kwargs["parameters"] == [*(str(p) for p in spec.params_files(CONFIG)), dict(spec.parameters)]
+    assert sum(type(a).__name__ == "RegisterEventHandler" for a in actions) == len(expected)
+
+
+def test_the_shipped_scenarios_parse():
+    scenarios = load_scenarios(CONFIG / "experiments.yaml")
+    demo = scenarios["demo"]
+    assert demo.mode == "sim" and demo.duration > demo.events[-1].at
+    assert [e.kind for e in demo.events] == ["place_ball", "set_parameters"]
+    assert demo.events[0].arguments == {"x": 0.08, "y": -0.06, "vx": 0.0, "vy": 0.0}
+    for scenario in scenarios.values():  # every node a scenario configures is in its graph
+        graph.nodes(scenario.mode, parameters=scenario.parameters)
+
+
+@pytest.mark.parametrize("entry, message", [
+    ({"duration": -1}, "duration: must be > 0"),
+    ({"duration": "long"}, "duration: must be a finite number"),
+    ({"mode": "hover"}, "mode: must be one of"),
+    ({"events": [{"place_ball": {"x": 0.1}}]}, r"events\[0\]: missing 'at'"),
+    ({"events": [{"at": 1.0, "teleport": {}}]}, "unknown event 'teleport'"),
+    ({"events": [{"at": 1.0, "push": {"dz": 1}}]}, r"push: unknown argument\(s\) \['dz'\]"),
+    ({"events": [{"at": 1.0, "push": {"dx": float("nan")}}]}, "push.dx: must be a finite number"),
+    ({"events": [{"at": 1.0, "set_parameters": {"node": "reference"}}]}, "parameters: must set"),
+    ({"duration": 5.0, "events": [{"at": 6.0, "reset": {}}]}, "not before the end"),
+    ({"mode": "hardware", "events": [{"at": 1.0, "push": {}}]}, "need the simulator"),
+    ({"colour": "red"}, r"unknown key\(s\) \['colour'\]"),
+])
+def test_bad_scenarios_are_refused_naming_the_value(entry, message):
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario("bad", entry)
+
+
+def test_bad_experiments_file_names_the_file(tmp_path):
+    path = tmp_path / "e.yaml"
+    path.write_text("scenarios: {a: {duration: 0}}")
+    with pytest.raises(ScenarioError, match=f"{path}: scenarios.a.duration"):
+        load_scenarios(path)
+    path.write_text("scenarios: [oops")
+    with pytest.raises(ScenarioError, match="not valid YAML"):
+        load_scenarios(path)
+
+
+def test_command_line_overrides_the_scenario():
+    args = parser().parse_args(["--scenario", "demo", "--duration", "5", "--reference", "figure8",
+                                "--set", "controller:rate=100.0", "--set", "simulator:seed=3"])
+    scenario = build_scenario(args, CONFIG)
+    assert scenario.duration == 5.0
+    assert scenario.parameters["reference"] == {"trajectory": "figure8"}
+    assert scenario.parameters["controller"] == {"rate": 100.0}
+    assert scenario.parameters["simulator"] == {"seed": 3}
+    with pytest.raises(SystemExit):
+        parser().parse_args(["--set", "no-colon"])

@@ -1,0 +1,192 @@
+"""The launcher runs the whole simulated graph as ``ros2 run pamplate_bringup launch`` does.
+
+A short version of the demo (ball placed off centre, stabilized, then the circle)
+ends by ``--duration`` with exit code 0, a bag, a report and no process left; the
+ball is stabilized; the bag holds every topic at its configured rate; the metrics
+from the bag match those from the same run's messages received live by the test.
+Killing one node makes the launcher stop the rest and exit non-zero naming it;
+SIGINT mid-run stops everything in order and closes the bag.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+
+import pamplate_topics
+import pytest
+import yaml
+from pamplate_bringup.bag_reader import read_bag
+from pamplate_bringup.experiment_data import ExperimentBuilder
+from ros_processes import CONFIG, ROOT, isolated_env, start, stop, wait_for
+
+from pamplate_bringup import analysis
+
+PLACE = (0.08, -0.06)   # [m] 100 mm off centre
+CIRCLE_AT = 9.0         # [s]
+DURATION = 21.0         # [s]
+
+
+def _scenario_file(tmp_path):
+    path = tmp_path / "experiments.yaml"
+    path.write_text(yaml.safe_dump({"scenarios": {"short_demo": {
+        "duration": DURATION,
+        "parameters": {"reference": {"trajectory": "center"}},
+        "events": [{"at": 0.5, "place_ball": {"x": PLACE[0], "y": PLACE[1]}},
+                   {"at": CIRCLE_AT, "set_parameters": {"node": "reference", "parameters": {"trajectory": "circle"}}}],
+    }}}))
+    return path
+
+
+def _pids(log_text: str) -> dict[str, int]:
+    return {name: int(pid) for name, pid in re.findall(r"\[launch\] started (\w+) \(pid (\d+)\)", log_text)}
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _rate(node_yaml: str, node: str, *keys: str) -> float:
+    value = yaml.safe_load((CONFIG / node_yaml).read_text())[node]["ros__parameters"]
+    for key in keys:
+        value = value[key]
+    return float(value)
+
+
+class LiveRecorder:
+    """The test's own subscriptions to the same topics: the run's data as it happened."""
+
+    def __init__(self, node):
+        self.builder = ExperimentBuilder()
+        self.clock = node.get_clock()
+        for topic in pamplate_topics.ALL:
+            node.create_subscription(topic.type, topic.name, self._callback(node.resolve_topic_name(topic.name)),
+                                     topic.qos)
+
+    def _callback(self, name):
+        return lambda msg: self.builder.add(name, msg, self.clock.now().nanoseconds)
+
+
+def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
+    live = LiveRecorder(ros_node)
+    run = tmp_path / "run"
+    log = tmp_path / "launch.log"
+    launcher = start("pamplate_bringup", "launch", "--scenario", "short_demo", "--experiments",
+                     str(_scenario_file(tmp_path)), "--record", str(run),
+                     env=isolated_env(ros_node.domain_id), log=log)
+    try:
+        assert wait_for(lambda: launcher.poll() is not None, timeout=DURATION + 120, spin=ros_node.spin_for)
+    finally:
+        code = stop(launcher)
+    text = log.read_text()
+    assert code == 0, text[-5000:]
+    pids = _pids(text)
+    assert set(pids) == {"recorder", "simulator", "reference", "controller"}
+    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+    assert "[launch] bag:" in text and "[launch] report:" in text
+
+    metrics = yaml.safe_load((run / "report" / "metrics.json").read_text())
+    settling = metrics["settling"]
+    assert settling["cause"].startswith("place_ball")
+    assert settling["initial_deviation_m"] == pytest.approx(0.1, abs=0.01)
+    assert settling["settled"], settling
+    assert settling["settling_time_s"] < 5.0      # the paper's rig: about 5 s
+    assert settling["steady_state_error_m"] < 0.005
+    assert metrics["tracking"]["rms_error_m"] < 0.02
+    assert "ball_off_plate" not in metrics["faults"]["controller"]
+
+    # Every topic at its configured rate. Margins for a loaded 2-core machine: the
+    # simulator's streams within 15 %, the controller's (a Python timer) within 25 %.
+    data, config = read_bag(run / "bag")
+    assert yaml.safe_load(config)["nodes"]["simulator"]["params_files"]
+    control_rate = _rate("controller.yaml", "controller", "rate")
+    expected = {
+        "touchscreen": (_rate("simulator.yaml", "simulator", "touchscreen", "rate"), 0.85),
+        "imu": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.85),
+        "state/true": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.85),
+        "reference": (_rate("reference.yaml", "reference", "rate"), 0.85),
+        "valve_command": (control_rate, 0.75),
+        "controller/status": (control_rate, 0.75),
+    }
+    for topic, (rate, fraction) in expected.items():
+        times = data.receive_times[topic]
+        span = times[-1] - times[0]
+        assert span > DURATION
+        assert fraction * rate * span <= len(times) <= 1.05 * rate * span + 1, (topic, len(times), span)
+    for topic in ("state/estimate", "/diagnostics"):
+        assert len(data.receive_times[topic]) > 0, topic
+    assert [e.name for e in data.events] == ["place_ball", "set_parameters"]
+
+    # The same run's messages as the test received them give the same metrics.
+    direct = analysis.metrics(live.builder.build())
+    assert direct["settling"]["settling_time_s"] == pytest.approx(settling["settling_time_s"], abs=0.05)
+    assert direct["settling"]["initial_deviation_m"] == pytest.approx(settling["initial_deviation_m"], rel=0.02)
+    assert direct["tracking"]["rms_error_m"] == pytest.approx(metrics["tracking"]["rms_error_m"], rel=0.02)
+    effort, effort_live = metrics["control_effort"]["valve_x"], direct["control_effort"]["valve_x"]
+    assert effort_live["rms_from_neutral_V"] == pytest.approx(effort["rms_from_neutral_V"], rel=0.02)
+
+
+def _start_graph(ros_node, tmp_path, *args):
+    log = tmp_path / "launch.log"
+    launcher = start("pamplate_bringup", "launch", *args, env=isolated_env(ros_node.domain_id), log=log)
+    up = wait_for(lambda: "[launch] graph is up" in log.read_text() or launcher.poll() is not None,
+                  timeout=120, spin=ros_node.spin_for)
+    assert up and launcher.poll() is None, log.read_text()[-5000:]
+    return launcher, log
+
+
+def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
+    launcher, log = _start_graph(ros_node, tmp_path)
+    try:
+        pids = _pids(log.read_text())
+        os.kill(pids["controller"], signal.SIGKILL)
+        assert wait_for(lambda: launcher.poll() is not None, timeout=60), log.read_text()[-3000:]
+    finally:
+        stop(launcher)
+    text = log.read_text()
+    assert launcher.returncode != 0
+    assert "FAILED: node controller died (killed by SIGKILL)" in text
+    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+
+
+def test_sigint_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path):
+    run = tmp_path / "run"
+    launcher, log = _start_graph(ros_node, tmp_path, "--record", str(run))
+    pids = _pids(log.read_text())
+    time.sleep(2.0)
+    os.killpg(launcher.pid, signal.SIGINT)
+    try:
+        launcher.wait(timeout=60)
+    finally:
+        code = stop(launcher)
+    text = log.read_text()
+    assert code == 0, text[-5000:]
+    stopped = re.findall(r"\[launch\] stopped (\w+): exit code 0", text)
+    assert stopped == ["controller", "reference", "recorder", "simulator"]
+    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+    assert (run / "bag" / "metadata.yaml").is_file()
+    assert (run / "report" / "metrics.md").is_file()
+    experiment = yaml.safe_load((run / "experiment.yaml").read_text())
+    assert experiment["git"]["commit"] and "plant.yaml" in " ".join(experiment["nodes"]["controller"]["params_files"])
+
+
+def test_the_readme_demo_command(ros_node, tmp_path):
+    """scripts/demo.sh, shortened: stabilized, then the circle; says where the bag and report are."""
+    env = isolated_env(ros_node.domain_id, PAMPLATE_RUNS=str(tmp_path))
+    demo = subprocess.run([str(ROOT / "scripts" / "demo.sh"), "--duration", "13"], env=env, capture_output=True,
+                          text=True, timeout=300, start_new_session=True)
+    assert demo.returncode == 0, demo.stdout[-5000:] + demo.stderr[-2000:]
+    (run,) = tmp_path.glob("*-demo")
+    assert f"bag:     {run}/bag" in demo.stdout
+    assert f"report:  {run}/report/metrics.md" in demo.stdout
+    assert "| settling time (to 5 mm) |" in demo.stdout
+    metrics = yaml.safe_load((run / "report" / "metrics.json").read_text())
+    assert metrics["settling"]["settled"] and metrics["settling"]["cause"].startswith("place_ball")
+    assert (run / "report" / "figures" / "overview.png").stat().st_size > 10_000

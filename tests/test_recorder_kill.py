@@ -1,0 +1,104 @@
+"""A bag survives ``kill -9`` of the recorder up to its last flushed chunk.
+
+The recorder closes a chunk and flushes the file every ``chunk_period``; after a
+SIGKILL the MCAP file has no summary and there is no metadata.yaml. The mcap stream
+reader still reads every complete chunk, and ``recover`` turns the directory into a
+complete bag that rosbags reads.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pamplate_topics
+import pytest
+from mcap.exceptions import McapError
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from pamplate_bringup.bag_writer import TRUNCATED_SUFFIX, recover
+from pamplate_bringup.report import write_report
+from ros_processes import isolated_env, start, wait_for
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+CHUNK_PERIOD = 0.2  # [s]
+
+
+def _sequences_in_stream(path) -> list[int]:
+    """Valve command sequences readable from a possibly truncated MCAP file."""
+    from rclpy.serialization import deserialize_message
+
+    from pamplate_msgs.msg import ValveCommand
+
+    found = []
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Message):
+                    try:
+                        found.append(deserialize_message(record.data, ValveCommand).sequence)
+                    except Exception:  # another topic's message
+                        pass
+        except McapError:
+            pass  # the end of what was written
+    return found
+
+
+def test_bag_is_readable_after_sigkill(ros_node, tmp_path):
+    bag = tmp_path / "bag"
+    process = start("pamplate_bringup", "recorder", "--ros-args", "-p", f"output:={bag}",
+                    "-p", f"chunk_period:={CHUNK_PERIOD}", "-p", "topics:=['valve_command']",
+                    env=isolated_env(ros_node.domain_id), log=tmp_path / "recorder.log")
+    topic = pamplate_topics.VALVE_COMMAND
+    publisher = ros_node.create_publisher(topic.type, topic.name, topic.qos)
+    try:
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, timeout=20, spin=ros_node.spin_for), \
+            (tmp_path / "recorder.log").read_text()
+        sent_at = []
+        start_time = time.monotonic()
+        while time.monotonic() - start_time < 2.0:
+            msg = topic.type(sequence=len(sent_at), valve_x=5.0, valve_y=5.0)
+            publisher.publish(msg)
+            sent_at.append(time.monotonic())
+            ros_node.spin_for(0.005)
+        os.killpg(process.pid, signal.SIGKILL)
+        killed_at = time.monotonic()
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    assert process.returncode == -signal.SIGKILL
+    assert not (bag / "metadata.yaml").exists()
+
+    # Everything sent more than two chunk periods before the kill was flushed.
+    must_have = [k for k, t in enumerate(sent_at) if t < killed_at - 2 * CHUNK_PERIOD - 0.1]
+    assert len(must_have) > 200
+    streamed = _sequences_in_stream(bag / "bag.mcap")
+    assert set(must_have) <= set(streamed)
+    assert streamed == sorted(streamed)
+
+    with pytest.raises(Exception):  # noqa: B017 - rosbags refuses the unclosed bag, whatever its error
+        AnyReader([bag]).open()
+
+    recovered = recover(bag)
+    assert recovered.message_count == len(streamed)
+    assert (bag / f"bag.mcap{TRUNCATED_SUFFIX}").is_file()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        sequences = [reader.deserialize(raw, c.msgtype).sequence for c, _, raw in reader.messages()]
+        qos = reader.connections[0].ext.offered_qos_profiles
+    assert sequences == streamed
+    assert qos and qos[0].reliability.name == "RELIABLE"
+
+
+def test_report_recovers_a_killed_bag_first(tmp_path):
+    """The report command accepts a killed recorder's bag (it recovers it in place)."""
+    from test_report import synthetic_bag
+
+    bag = synthetic_bag(tmp_path / "bag", close=False)
+    assert not (bag / "metadata.yaml").exists()
+    written = write_report(bag, tmp_path / "report")
+    assert (bag / "metadata.yaml").is_file()
+    assert written.metrics["settling"]["settled"]

@@ -1,0 +1,245 @@
+"""The simulator node as a real process (started like ``ros2 run pamplate_sim simulator``)."""
+
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pamplate_topics as topics
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from ros_processes import isolated_env, next_domain, start, stop, wait_for
+
+from pamplate_msgs.msg import ValveCommand
+
+
+class Probe:
+    """An rclpy node on the simulator's domain that records everything it publishes."""
+
+    def __init__(self, domain: int):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("simulator_test_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.received = {name: [] for name in ("touch", "imu", "state", "diag", "clock")}
+        for key, topic in (
+            ("touch", topics.TOUCHSCREEN),
+            ("imu", topics.IMU),
+            ("state", topics.STATE_TRUE),
+            ("diag", topics.DIAGNOSTICS),
+            ("clock", topics.CLOCK),
+        ):
+            self.node.create_subscription(
+                topic.type, topic.name, lambda msg, key=key: self.received[key].append((time.monotonic(), msg)),
+                topic.qos,
+            )
+        self.command_pub = self.node.create_publisher(
+            topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, topics.VALVE_COMMAND.qos
+        )
+        self.clients = {
+            name: self.node.create_client(kind, name)
+            for name, kind in (topics.SIM_PUSH, topics.SIM_PLACE_BALL, topics.SIM_RESET)
+        }
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def call(self, name: str, **fields):
+        client = self.clients[name]
+        assert client.wait_for_service(timeout_sec=20), f"{name} not offered"
+        request = client.srv_type.Request(**fields)
+        future = client.call_async(request)
+        end = time.monotonic() + 10
+        while not future.done() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+        assert future.done(), f"{name} did not answer"
+        return future.result()
+
+    def command(self, valve_x: float, valve_y: float, seconds: float, rate: float = 200.0) -> None:
+        end = time.monotonic() + seconds
+        sequence = 0
+        while time.monotonic() < end:
+            msg = ValveCommand(valve_x=valve_x, valve_y=valve_y, sequence=sequence)
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            self.command_pub.publish(msg)
+            sequence += 1
+            self.spin(1.0 / rate)
+
+    def latest(self, key: str):
+        return self.received[key][-1][1]
+
+    def clear(self) -> None:
+        for values in self.received.values():
+            values.clear()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def stamp(t) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+def start_simulator(tmp_path, *parameters: str, name: str = "simulator"):
+    domain = next_domain()
+    args = ["--ros-args", *[item for p in parameters for item in ("-p", p)]] if parameters else []
+    log = tmp_path / f"{name}.log"
+    return domain, start("pamplate_sim", "simulator", *args, env=isolated_env(domain), log=log), log
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    domain, process, log = start_simulator(tmp_path_factory.mktemp("sim"), "seed:=3")
+    probe = Probe(domain)
+    try:
+        up = wait_for(lambda: len(probe.received["touch"]) > 10, timeout=30, spin=probe.spin)
+        assert up, f"no touchscreen messages:\n{log.read_text()}"
+        yield probe, process, log
+    finally:
+        probe.close()
+        code = stop(process)
+        assert code == 0, f"exit code {code} on SIGINT:\n{log.read_text()}"
+
+
+def test_publishes_the_drivers_topics_at_the_configured_rates(sim):
+    probe, process, log = sim
+    probe.clear()
+    probe.spin(2.0)
+    touches = [m for _, m in probe.received["touch"]]
+    imus = [m for _, m in probe.received["imu"]]
+    states = [m for _, m in probe.received["state"]]
+    # Stamps: exactly the sensor clocks (200 Hz, Y 1 ms after X). Arrival: best-effort on
+    # a loaded 2-core machine, so at least 80 % of the nominal 400 messages.
+    assert len(touches) >= 320 and len(imus) >= 320 and len(states) >= 320, log.read_text()
+    assert len(touches) <= 440 and len(imus) <= 440
+    spacing = np.diff([stamp(m.header.stamp) for m in imus])
+    assert np.median(spacing) == pytest.approx(5e-3, abs=2e-6)
+    assert all(stamp(m.y_stamp) - stamp(m.x_stamp) == pytest.approx(1e-3, abs=2e-6) for m in touches)
+    assert abs(stamp(touches[-1].header.stamp) - time.time()) < 0.5  # wall-clock stamps
+    touch = touches[-1]
+    assert touch.touching and abs(touch.x) < 2e-3 and abs(touch.y) < 2e-3 and touch.header.frame_id == "plate"
+    imu = imus[-1]
+    assert imu.header.frame_id == "imu" and imu.orientation_covariance[0] == -1.0
+    assert imu.linear_acceleration.z == pytest.approx(9.81, abs=0.2)
+    assert states[-1].x == 0.0 and states[-1].theta_x == 0.0  # equilibrium: nothing moves
+    status = probe.latest("diag").status[0]
+    values = {kv.key: kv.value for kv in status.values}
+    assert float(values["touchscreen_rate [Hz]"]) == pytest.approx(200.0, abs=1.0)
+    assert float(values["real_time_factor_achieved"]) == pytest.approx(1.0, abs=0.1)
+
+
+def test_valve_command_tilts_the_plate_then_stale_command_goes_neutral(sim):
+    probe, _, _ = sim
+    assert probe.call("sim/reset").success
+    probe.clear()
+    probe.command(5.02, 5.0, seconds=0.15)  # small: the open-loop plate is unstable
+    stopped = time.time()
+    probe.spin(0.05)
+    state = probe.latest("state")
+    assert state.dp_x > 500.0 and state.theta_x_dot > 0 and state.dp_y == 0.0
+    assert probe.latest("imu").angular_velocity.y < 0  # REP-103: -theta_x_dot
+    peak = max(m.dp_x for _, m in probe.received["state"])
+    probe.spin(0.6)  # command_timeout 0.1 s, then 5 tau_v of decay to neutral's dp = 0
+    later = [m for _, m in probe.received["state"] if stamp(m.header.stamp) > stopped + 0.45]
+    assert later and all(abs(m.dp_x) < 0.02 * peak for m in later)
+    assert probe.call("sim/reset").success
+
+
+def test_push_place_and_reset(sim):
+    probe, _, _ = sim
+    assert probe.call("sim/reset").success
+    answer = probe.call("sim/push", dvx=0.1, dvy=0.0, dx=0.0, dy=0.0)
+    assert answer.success, answer.message
+    probe.clear()
+    probe.spin(0.1)
+    assert probe.latest("state").x_dot == pytest.approx(0.1, abs=0.01)
+    refused = probe.call("sim/push", dx=1.0, dy=0.0, dvx=0.0, dvy=0.0)
+    assert not refused.success and "off the plate" in refused.message
+    assert probe.call("sim/place_ball", x=0.05, y=-0.03, vx=0.0, vy=0.0).success
+    probe.clear()
+    probe.spin(0.05)
+    touch = probe.latest("touch")
+    assert touch.x == pytest.approx(0.05, abs=1e-3) and touch.y == pytest.approx(-0.03, abs=1e-3)
+    assert probe.call("sim/reset").success
+    probe.clear()
+    probe.spin(0.05)
+    assert probe.latest("state").x == 0.0
+
+
+def test_ball_off_the_plate_is_no_touch_and_an_error(sim):
+    probe, _, _ = sim
+    assert probe.call("sim/place_ball", x=0.17, y=0.0, vx=0.5, vy=0.0).success
+    probe.clear()
+    assert wait_for(lambda: probe.received["touch"] and not probe.latest("touch").touching, 2.0, spin=probe.spin)
+    assert math.isnan(probe.latest("touch").x) and probe.latest("touch").pressure_raw == 0
+    assert wait_for(lambda: probe.received["diag"] and probe.latest("diag").status[0].level == b"\x02", 3.0,
+                    spin=probe.spin)
+    assert "left the plate" in probe.latest("diag").status[0].message
+    assert probe.call("sim/reset").success
+    probe.clear()
+    assert wait_for(lambda: probe.received["touch"] and probe.latest("touch").touching, 2.0, spin=probe.spin)
+
+
+def test_non_finite_command_is_ignored_with_a_warning(sim):
+    probe, _, log = sim
+    assert probe.call("sim/reset").success
+    probe.command(float("nan"), 5.0, seconds=0.1)
+    probe.clear()
+    assert wait_for(lambda: probe.received["diag"], 3.0, spin=probe.spin)
+    values = {kv.key: kv.value for kv in probe.latest("diag").status[0].values}
+    assert int(values["commands_rejected_non_finite"]) >= 10
+    assert probe.latest("state").dp_x == 0.0
+    assert "non-finite valve command" in log.read_text()
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of ``pid``, or of its child when the venv's bootstrapper re-executed."""
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    fields = Path(f"/proc/{children[0] if children else pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_fast_mode_publishes_clock_and_is_not_wall_locked(tmp_path):
+    domain, process, log = start_simulator(tmp_path, "real_time_factor:=0.0")
+    probe = Probe(domain)
+    try:
+        assert wait_for(lambda: len(probe.received["clock"]) > 10, 30, spin=probe.spin), log.read_text()
+        first, cpu = stamp(probe.latest("clock").clock), cpu_seconds(process.pid)
+        probe.spin(2.0)
+        simulated = stamp(probe.latest("clock").clock) - first
+        # The machine's two cores are shared, so judge speed per CPU second the simulator
+        # got: about 2.7 simulated s per CPU s here; real-time locked would be ~0.3.
+        assert simulated > 1.2 * (cpu_seconds(process.pid) - cpu), f"only {simulated:.2f} s simulated"
+        touch = probe.latest("touch")
+        assert stamp(touch.header.stamp) < 1e6  # simulated time, not wall time
+        assert round(touch.y_stamp.nanosec % 5_000_000) == 1_000_000  # Y at k * 5 ms + 1 ms
+    finally:
+        probe.close()
+        assert stop(process) == 0, log.read_text()
+
+
+@pytest.mark.parametrize(
+    "parameter, words",
+    [
+        ("plant.ball_mass:=-0.067", "plant.ball_mass must be positive"),
+        ("plant.valve_time_constant:=0.0", "plant.valve_time_constant must be positive"),
+        ("imu.lowpass_cutoff:=.nan", "imu.lowpass_cutoff must be finite"),
+        ("plant.plate_mass:=3", "plant.plate_mass: wrong type"),
+        ("real_time_factor:=-2.0", "real_time_factor must be >= 0"),
+    ],
+)
+def test_bad_parameter_stops_the_node_naming_it(tmp_path, parameter, words):
+    _, process, log = start_simulator(tmp_path, parameter)
+    try:
+        code = process.wait(timeout=30)
+    finally:
+        stop(process)
+    assert code != 0
+    assert words in log.read_text(), log.read_text()
