@@ -1,15 +1,20 @@
-"""Driver benchmark: decode cost per frame, sustained sensor rate, and the latency from
-a sensor frame written to the pty to its Touchscreen message arriving at a subscriber.
+"""Driver benchmark: decode cost per frame, sustained sensor rate, the latency from a
+sensor frame written to the pty to its Touchscreen message arriving at a subscriber,
+and the closed loop through the hardware path.
 
-The bench plays the Arduino itself on a pty (HELLO when the port opens, then SENSOR
-frames whose x_raw counts them, so each message is matched to its frame), starts the
-real driver node as ``ros2 run`` would, and subscribes to the touchscreen topic.
+For the rate and latency the bench plays the Arduino itself on a pty (HELLO when the
+port opens, then SENSOR frames whose x_raw counts them, so each message is matched to
+its frame), starts the real driver node as ``ros2 run`` would, and subscribes to the
+touchscreen topic. For the closed loop it runs ``emulated_arduino`` (plant model),
+``driver`` and ``controller`` as processes, puts the ball down off centre and records
+how the controller brings it back. The numbers depend on the machine's load.
 Run:  source scripts/env.sh && python bench/bench_driver.py [--seconds 10]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import select
 import signal
@@ -29,9 +34,14 @@ from pamplate_driver import protocol as p
 FRAMES = 20000
 
 
-def decode_cost() -> tuple[float, float, float]:
-    """[us] per sensor frame: encode, decode_packet, and the streaming decoder on 4 KiB reads."""
+def decode_cost() -> tuple[float, float, float, float]:
+    """[us] per sensor frame: its CRC alone, encode, decode_packet, the streaming decoder on 4 KiB reads."""
     frame = p.Sensor(123456, 124456, 124856, 600, 400, 620, 3, -12, 40, 3, 120, -80, 16390, 77)
+    body = bytes(38)
+    start = time.perf_counter()
+    for _ in range(FRAMES):
+        p.crc16(body)
+    crc = (time.perf_counter() - start) / FRAMES * 1e6
     start = time.perf_counter()
     wires = [p.encode(frame, k) for k in range(FRAMES)]
     encode = (time.perf_counter() - start) / FRAMES * 1e6
@@ -44,7 +54,7 @@ def decode_cost() -> tuple[float, float, float]:
     start = time.perf_counter()
     count = sum(len(list(decoder.feed(stream[i : i + 4096]))) for i in range(0, len(stream), 4096))
     streaming = (time.perf_counter() - start) / count * 1e6
-    return encode, packet, streaming
+    return crc, encode, packet, streaming
 
 
 class FakeBoard:
@@ -111,15 +121,61 @@ def run_rate(board: FakeBoard, node, received: dict, rate: float, seconds: float
     }
 
 
+def executable(package: str, name: str) -> str:
+    return str(Path(get_package_prefix(package)) / "lib" / package / name)
+
+
+def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float = 8.0) -> dict:
+    """Controller -> driver -> emulated Arduino -> driver -> controller; the ball put down at ``place``."""
+    touch, modes, diagnostics = [], [], []
+    node.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name,
+                             lambda m: touch.append((time.monotonic(), m)), topics.TOUCHSCREEN.qos)
+    node.create_subscription(topics.CONTROLLER_STATUS.type, topics.CONTROLLER_STATUS.name,
+                             lambda m: modes.append(m.mode), topics.CONTROLLER_STATUS.qos)
+    node.create_subscription(topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, diagnostics.append,
+                             topics.DIAGNOSTICS.qos)
+    link = tmp / "ttyLOOP"
+    quiet = {"env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
+    emulator = subprocess.Popen([executable("pamplate_driver", "emulated_arduino"), "--link", str(link),
+                                 "--seed", "7"], stdin=subprocess.PIPE, text=True, **quiet)
+    processes = [emulator]
+    try:
+        while not link.exists():
+            time.sleep(0.05)
+        processes.append(subprocess.Popen([executable("pamplate_driver", "driver"), "--ros-args",
+                                           "-p", f"serial.port:={link}"], **quiet))
+        processes.append(subprocess.Popen([executable("pamplate_control", "controller")], **quiet))
+        deadline = time.monotonic() + 60
+        while not (len(modes) > 40 and all(m == 1 for m in modes[-40:])) and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        emulator.stdin.write(f"place {place[0]} {place[1]}\n")
+        emulator.stdin.flush()
+        placed = time.monotonic()
+        while time.monotonic() < placed + seconds:
+            rclpy.spin_once(node, timeout_sec=0.01)
+    finally:
+        for process in reversed(processes):
+            os.killpg(process.pid, signal.SIGINT)
+            process.wait(10)
+    after = [(t - placed, m) for t, m in touch if t > placed]
+    error = [math.hypot(m.x, m.y) if m.touching else math.inf for _, m in after]
+    within = next((t for (t, _), e in zip(after, error, strict=True) if e < 0.005), math.nan)
+    last = [e for (t, _), e in zip(after, error, strict=True) if t > seconds - 3.0]
+    values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values} if diagnostics else {}
+    return {"within": within, "rms": math.sqrt(sum(e * e for e in last) / len(last)), "max": max(last),
+            "on_plate": all(m.touching for _, m in after), "overruns": values.get("firmware loop overruns", "?")}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="per rate (at most 1000 frames are matched)")
     args = parser.parse_args()
 
-    encode, packet, streaming = decode_cost()
+    crc, encode, packet, streaming = decode_cost()
     print("| sensor frame (42 bytes) | us per frame | frames/s on one core |")
     print("| --- | --- | --- |")
-    for name, cost in (("encode", encode), ("decode_packet", packet), ("StreamDecoder.feed", streaming)):
+    for name, cost in (("CRC-16 of the packet (crc library)", crc), ("encode", encode), ("decode_packet", packet),
+                       ("StreamDecoder.feed", streaming)):
         print(f"| {name} | {cost:.1f} | {1e6 / cost:,.0f} |")
     print()
 
@@ -151,12 +207,22 @@ def main() -> None:
         finally:
             os.killpg(driver.pid, signal.SIGINT)
             driver.wait(10)
+        try:
+            loop = closed_loop(node, env, Path(tmp))
+        finally:
             node.destroy_node()
             rclpy.try_shutdown()
     print("| frames written [Hz] | messages received [Hz] | latency median [ms] | p99 [ms] | max [ms] |")
     print("| --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['written']:.0f} | {r['received']:.0f} | {r['median']:.2f} | {r['p99']:.2f} | {r['max']:.2f} |")
+    print()
+    print("| closed loop through the driver (ball put down at 30, -20 mm) | |")
+    print("| --- | --- |")
+    print(f"| time to within 5 mm of the centre [s] | {loop['within']:.2f} |")
+    print(f"| distance from the centre, last 3 s: RMS / max [mm] | {loop['rms'] * 1e3:.2f} / {loop['max'] * 1e3:.2f} |")
+    print(f"| ball stayed on the plate | {'yes' if loop['on_plate'] else 'no'} |")
+    print(f"| emulator cycles late by more than a period | {loop['overruns']} |")
 
 
 if __name__ == "__main__":

@@ -105,57 +105,65 @@ def batch_table() -> None:
 
 
 def node_table(seconds: float) -> None:
+    print(f"\n### Simulator node ({seconds:g} s wall per mode)\n")
+    print("| mode | touchscreen msgs/s | IMU msgs/s | IMU arrival interval median / p99 [ms] | "
+          "stamp-to-arrival latency median / p99 [ms] | real-time factor | simulated s per CPU s | CPU use |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for domain, (label, factor) in enumerate((("real time (1.0)", "1.0"), ("as fast as possible (0.0)", "0.0")), 90):
+        print(_node_row(label, factor, seconds, domain))
+    print("\n(Best-effort subscriptions: in fast mode the probe cannot take every message, so its")
+    print("message rates are lower bounds; the real-time factor comes from the IMU stamps. The")
+    print("machine's 2 cores are shared: 'simulated s per CPU s' is the speed the simulator would")
+    print("have on a core of its own.)")
+
+
+def _node_row(label: str, factor: str, seconds: float, domain: int) -> str:
     import pamplate_topics as topics
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from ros_processes import isolated_env, start, stop
 
-    def stamp(t):
-        return t.sec + t.nanosec * 1e-9
+    process = start("pamplate_sim", "simulator", "--ros-args", "-p", f"real_time_factor:={factor}",
+                    env=isolated_env(domain))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("bench_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    touches, imus = [], []
 
-    print(f"\n### Simulator node ({seconds:g} s wall per mode)\n")
-    print("| mode | touchscreen msgs/s | IMU msgs/s | stamp period median / p99 [ms] | "
-          "real-time factor | simulated s per CPU s | CPU use |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for label, factor in (("real time (1.0)", "1.0"), ("as fast as possible (0.0)", "0.0")):
-        domain = 90 + int(factor == "0.0")
-        env = isolated_env(domain)
-        process = start("pamplate_sim", "simulator", "--ros-args", "-p", f"real_time_factor:={factor}", env=env)
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=domain)
-        node = rclpy.create_node("bench_probe", context=context)
-        from rclpy.executors import SingleThreadedExecutor
+    def on_imu(msg):
+        imus.append((time.monotonic(), time.time(), msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
 
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        touches, imus, clocks = [], [], []
-        node.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, touches.append, topics.SENSOR)
-        node.create_subscription(topics.IMU.type, topics.IMU.name, imus.append, topics.SENSOR)
-        node.create_subscription(topics.CLOCK.type, topics.CLOCK.name, clocks.append, topics.CLOCK.qos)
-        try:
-            deadline = time.monotonic() + 30
-            while len(imus) < 20 and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.01)
-            touches.clear()
-            imus.clear()
-            clocks.clear()
-            pid = _python_pid(process.pid)
-            cpu0, wall0 = _cpu(pid), time.monotonic()
-            while time.monotonic() < wall0 + seconds:
-                executor.spin_once(timeout_sec=0.005)
-            wall, cpu = time.monotonic() - wall0, _cpu(pid) - cpu0
-            stamps = np.array([stamp(m.header.stamp) for m in imus])
-            periods = np.diff(stamps) * 1e3
-            simulated = stamps[-1] - stamps[0]
-            print(f"| {label} | {len(touches) / wall:.0f} | {len(imus) / wall:.0f} | "
-                  f"{np.median(periods):.2f} / {np.percentile(periods, 99):.2f} | {simulated / wall:.2f} | "
-                  f"{simulated / cpu:.2f} | {cpu / wall:.0%} |")
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.shutdown(context=context)
-            stop(process)
-    print("\n(Best-effort subscriptions: in fast mode the probe cannot take every message, so its")
-    print("message rates are lower bounds; the real-time factor comes from the IMU stamps.)")
+    node.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, touches.append, topics.SENSOR)
+    node.create_subscription(topics.IMU.type, topics.IMU.name, on_imu, topics.SENSOR)
+    try:
+        deadline = time.monotonic() + 30
+        while len(imus) < 20 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        touches.clear()
+        imus.clear()
+        pid = _python_pid(process.pid)
+        cpu0, wall0 = _cpu(pid), time.monotonic()
+        while time.monotonic() < wall0 + seconds:
+            executor.spin_once(timeout_sec=0.005)
+        wall, cpu = time.monotonic() - wall0, _cpu(pid) - cpu0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        stop(process)
+    arrived, arrived_wall, stamps = (np.array(column) for column in zip(*imus, strict=True))
+    intervals = np.diff(arrived) * 1e3
+    simulated = stamps[-1] - stamps[0]
+    if factor == "1.0":  # wall-clock stamps: how late each sample arrives
+        latency = (arrived_wall - stamps) * 1e3
+        late = f"{np.median(latency):.2f} / {np.percentile(latency, 99):.2f}"
+    else:
+        late = "(simulated stamps)"
+    return (f"| {label} | {len(touches) / wall:.0f} | {len(imus) / wall:.0f} | "
+            f"{np.median(intervals):.2f} / {np.percentile(intervals, 99):.2f} | {late} | "
+            f"{simulated / wall:.2f} | {simulated / cpu:.2f} | {cpu / wall:.0%} |")
 
 
 def _python_pid(pid: int) -> int:

@@ -36,3 +36,4 @@ controller:
       imu_timeout: 0.05          # [s] 10 IMU samples
       warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
       reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives
+      position_jump: 0.02        # [m] a touchscreen jump this large restarts the estimator

@@ -7,14 +7,13 @@ settling about 1.5 s from 10 cm, circle RMS error about 1 mm.
 from dataclasses import replace
 
 import numpy as np
-from ros_processes import CONFIG
-
 from pamplate_control.closed_loop import run_rig
 from pamplate_control.config import load_controller_config
 from pamplate_control.failsafe import MODE_ACTIVE, MODE_FAILSAFE
 from pamplate_control.trajectories import Center, Circle, Transition
 from pamplate_sim.plant import load_plant_params
 from pamplate_sim.sensors import load_sensor_configs
+from ros_processes import CONFIG
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")

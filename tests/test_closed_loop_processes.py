@@ -2,17 +2,25 @@
 
 Each runs as its own process, started like ``ros2 run``; the test only watches
 (state/true, reference, controller/status) and uses the simulator's services and the
-reference node's parameter service, as a user would.
+reference node's parameter service, as a user would. The graph runs on simulated
+time (the simulator publishes /clock at a quarter of real time, the nodes use_sim_time), so
+that a machine shared with other jobs cannot starve the 200 Hz loop: waits and
+windows below are in simulated seconds. The real-time timing is measured by
+bench/bench_control.py.
 """
 
 import numpy as np
 import pamplate_topics as topics
 import pytest
-from pamplate_msgs.msg import ControllerStatus
-from pamplate_msgs.srv import PlaceBall, PushBall
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from ros_processes import isolated_env, start, stop, wait_for
+
+from pamplate_msgs.msg import ControllerStatus
+from pamplate_msgs.srv import PlaceBall, PushBall
+
+REAL_TIME_FACTOR = 0.25
+SIM_TIME = ("--ros-args", "-p", "use_sim_time:=true")
 
 
 def seconds(stamp):
@@ -26,7 +34,10 @@ class Watcher:
         node.create_subscription(topics.STATE_TRUE.type, topics.STATE_TRUE.name, self._state, topics.STATE_TRUE.qos)
         node.create_subscription(topics.REFERENCE.type, topics.REFERENCE.name, self._reference, topics.REFERENCE.qos)
         node.create_subscription(
-            topics.CONTROLLER_STATUS.type, topics.CONTROLLER_STATUS.name, self.status.append, topics.CONTROLLER_STATUS.qos
+            topics.CONTROLLER_STATUS.type,
+            topics.CONTROLLER_STATUS.name,
+            self.status.append,
+            topics.CONTROLLER_STATUS.qos,
         )
 
     def _state(self, msg):
@@ -34,6 +45,12 @@ class Watcher:
 
     def _reference(self, msg):
         self.references.append((seconds(msg.header.stamp), msg.x, msg.y))
+
+    def wait(self, simulated):
+        """Spin until ``simulated`` seconds of simulated time have passed (per state/true)."""
+        start = self.states[-1][0]
+        timeout = 3 * simulated / REAL_TIME_FACTOR + 10
+        assert wait_for(lambda: self.states[-1][0] >= start + simulated, timeout, spin=self.node.spin_for)
 
     def window(self, seconds_back):
         """True ball positions of the last ``seconds_back`` and the reference at the same instants."""
@@ -57,9 +74,19 @@ def graph(ros_node, tmp_path):
     env = isolated_env(ros_node.domain_id)
     logs = {name: tmp_path / f"{name}.log" for name in ("simulator", "controller", "reference")}
     processes = [
-        start("pamplate_sim", "simulator", "--ros-args", "-p", "seed:=7", env=env, log=logs["simulator"]),
-        start("pamplate_control", "controller", env=env, log=logs["controller"]),
-        start("pamplate_control", "reference", env=env, log=logs["reference"]),
+        start(
+            "pamplate_sim",
+            "simulator",
+            "--ros-args",
+            "-p",
+            "seed:=7",
+            "-p",
+            f"real_time_factor:={REAL_TIME_FACTOR}",
+            env=env,
+            log=logs["simulator"],
+        ),
+        start("pamplate_control", "controller", *SIM_TIME, env=env, log=logs["controller"]),
+        start("pamplate_control", "reference", *SIM_TIME, env=env, log=logs["reference"]),
     ]
     try:
         yield Watcher(ros_node), logs
@@ -74,27 +101,30 @@ def test_stabilizes_rejects_a_push_and_follows_the_circle(graph, ros_node):
     def active():
         return bool(watch.status) and watch.status[-1].mode == ControllerStatus.MODE_ACTIVE
 
-    assert wait_for(active, 30, spin=ros_node.spin_for), "\n".join(p.read_text() for p in logs.values())
+    last = lambda: watch.status[-1] if watch.status else "no status received"  # noqa: E731
+    assert wait_for(active, 60, spin=ros_node.spin_for), f"controller not active: {last()}"
 
     placed = watch.call(PlaceBall, topics.SIM_PLACE_BALL[0], PlaceBall.Request(x=0.08, y=-0.05))
     assert placed.success, placed.message
-    ros_node.spin_for(4.0)
+    watch.wait(4.0)
     states, error = watch.window(1.0)
     assert error.max() < 0.005, f"not settled at the centre: {error.max():.4f} m"
 
     pushed = watch.call(PushBall, topics.SIM_PUSH[0], PushBall.Request(dvx=0.15, dvy=-0.1))
     assert pushed.success, pushed.message
-    ros_node.spin_for(0.3)
+    watch.wait(0.3)
     _, error = watch.window(0.3)
     assert error.max() > 0.01  # the push did move the ball
-    ros_node.spin_for(4.0)
+    watch.wait(4.0)
     _, error = watch.window(1.0)
     assert error.max() < 0.005, f"push not rejected: {error.max():.4f} m"
 
-    circle = Parameter(name="trajectory", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="circle"))
+    circle = Parameter(
+        name="trajectory", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="circle")
+    )
     result = watch.call(SetParameters, "/reference/set_parameters", SetParameters.Request(parameters=[circle]))
     assert result.results[0].successful, result.results[0].reason
-    ros_node.spin_for(12.0)  # 2 s transition, then more than one 10 s lap
+    watch.wait(12.0)  # 2 s transition, then more than one 10 s lap
     states, error = watch.window(8.0)
     rms = np.sqrt(np.mean(error**2))
     assert rms < 0.008, f"circle RMS error {rms:.4f} m"

@@ -4,11 +4,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from pamplate_control.config import ControllerConfig, build_loop, load_controller_config, read_parameters
+from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
 
 from pamplate_control import failsafe
-from pamplate_control.config import ControllerConfig, build_loop, load_controller_config, read_parameters
-from pamplate_sim.plant import load_plant_params
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 CONFIG_DEFAULT = load_controller_config(CONFIG / "controller.yaml")
@@ -76,7 +76,11 @@ def test_warm_up_then_active_and_pushing_the_ball_back():
         (lambda rig: setattr(rig, "touch_on", False), failsafe.FAULT_TOUCHSCREEN_STALE, "touchscreen data"),
         (lambda rig: setattr(rig, "imu_on", False), failsafe.FAULT_IMU_STALE, "IMU data"),
         (lambda rig: setattr(rig, "touching", False), failsafe.FAULT_BALL_LIFTED, "not touching"),
-        (lambda rig: setattr(rig, "touch_value", (float("nan"), 0.0)), failsafe.FAULT_NON_FINITE, "non-finite touchscreen"),
+        (
+            lambda rig: setattr(rig, "touch_value", (float("nan"), 0.0)),
+            failsafe.FAULT_NON_FINITE,
+            "non-finite touchscreen",
+        ),
         (lambda rig: setattr(rig, "gyro_value", (float("inf"), 0.0, 0.0)), failsafe.FAULT_NON_FINITE, "non-finite IMU"),
     ],
     ids=["stale touchscreen", "stale IMU", "lifted ball", "NaN position", "Inf gyro"],
@@ -167,3 +171,14 @@ def test_explicit_weights_override_brysons_rule():
     values["lqr.r"] = [-1.0, 1.0]
     with pytest.raises(ValueError, match="R must be positive definite"):
         build_loop(PARAMS, ControllerConfig.from_parameters(values))
+
+
+def test_a_jump_of_the_touchscreen_restarts_the_estimator():
+    rig = active_rig()
+    rig.x = -0.06  # the ball is put down elsewhere (sim/place_ball, a hand)
+    commands = rig.run(0.3)
+    restarted = [c for c in commands if c.message.startswith("estimator restarted")]
+    assert restarted and all(np.all(c.voltage == NEUTRAL) for c in restarted)
+    assert "touchscreen x jumped to -0.060 m" in restarted[0].message
+    assert commands[-1].mode == failsafe.MODE_ACTIVE
+    assert commands[-1].estimate[0] == pytest.approx(-0.06, abs=1e-3)

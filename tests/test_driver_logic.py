@@ -72,12 +72,23 @@ def test_bad_serial_parameters_are_refused_by_name(values, message):
 
 def test_clock_maps_firmware_time_with_the_least_delayed_frame():
     clock = FirmwareClock()
-    delays_us = [900, 300, 2500, 310, 1200]
+    delays_us = [900, 300, 2500, 310, 1200] * 4
     for k, delay in enumerate(delays_us):
         fw = 1_000_000 + 5000 * k
         clock.observe(fw, (fw + 7_000_000 + delay) * 1000)
     # host = fw + 7 s + the smallest delay seen (300 us)
-    assert clock.to_host_ns(1_020_000) == (1_020_000 + 7_000_000 + 300) * 1000
+    assert clock.to_host_ns(1_100_000) == (1_100_000 + 7_000_000 + 300) * 1000
+
+
+def test_clock_stamps_never_run_backwards_when_a_better_frame_arrives():
+    clock = FirmwareClock()
+    stamps = []
+    for k in range(100):  # the first 20 frames 30 ms late (a start-up burst), then 0.3 ms
+        fw = 5000 * k
+        clock.observe(fw, (fw + (30_000 if k < 20 else 300)) * 1000)
+        stamps.append(clock.to_host_ns(fw))
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert stamps[-1] == (5000 * 99 + 300) * 1000  # converged to the least delay
 
 
 def test_clock_unwraps_micros_overflow():

@@ -6,8 +6,13 @@ import time
 
 import pytest
 import serial
+import yaml
+from pamplate_driver.bridge import Bridge
+from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
+from pamplate_driver.commands import CommandConfig
 from pamplate_driver.emulator import EmulatedArduino, default_rig
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
+from ros_processes import CONFIG
 
 from pamplate_driver import protocol as p
 
@@ -122,6 +127,10 @@ def test_a_vanished_port_disappears_and_comes_back_at_the_same_path(arduino):
     assert isinstance(again.read_for(0.2)[0], p.Hello)
 
 
+def driver_parameters():
+    return yaml.safe_load((CONFIG / "driver.yaml").read_text())["driver"]["ros__parameters"]
+
+
 def link_config(path, **overrides):
     values = {"port": str(path), "baud": 250000, "reconnect_period": 0.1, "hello_timeout": 0.3,
               "silence_timeout": 0.3, **overrides}
@@ -178,3 +187,24 @@ def test_serial_link_asks_a_board_that_did_not_reset_for_hello(tmp_path):
             assert isinstance(frames[0], p.Hello) and board.hellos_sent == 1
         finally:
             link.close()
+
+
+def test_bridge_stamps_run_on_across_the_micros_wraparound(tmp_path):
+    rig = default_rig(seed=3)
+    rig.place_ball(-0.1, 0.05, hold=True)
+    touch, imu = [], []
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, micros_start=2**32 - 300_000) as board:  # wraps after 0.3 s
+        bridge = Bridge(link_config(board.link), CommandConfig(0.05, 0.1, 0.1),
+                        TouchscreenCalibration.from_mapping(driver_parameters()["touchscreen"]),
+                        ImuCalibration.from_mapping(driver_parameters()["imu"]), (0.0, 10.0), time.monotonic_ns,
+                        touch.append, imu.append, lambda level, text: None)
+        bridge.start()
+        try:
+            assert wait_until(lambda: len(touch) > 200, 5.0)
+        finally:
+            bridge.close()
+    steps = [(b.y_stamp_ns - a.y_stamp_ns) / 1e6 for a, b in zip(touch, touch[1:], strict=False)]
+    assert min(steps) > 0 and max(steps) < 40  # no jump back (or ahead by 71 minutes) at the wrap
+    assert sum(steps) / len(steps) == pytest.approx(5.0, rel=0.1)
+    assert all(s.x == pytest.approx(-0.1, abs=2e-3) and s.y == pytest.approx(0.05, abs=2e-3) for s in touch)
+    assert len(imu) == len(touch)

@@ -2,14 +2,13 @@
 
 import numpy as np
 import pytest
-from ros_processes import CONFIG
-
 from pamplate_control.config import design, load_controller_config
 from pamplate_control.estimator import KalmanEstimator, measurements
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.lqr import discretize
 from pamplate_control.trajectories import Circle
 from pamplate_sim.plant import linear_model, load_plant_params
+from ros_processes import CONFIG
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 CONFIG_DEFAULT = load_controller_config(CONFIG / "controller.yaml").estimator

@@ -156,12 +156,13 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
 
 
-def test_sigint_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, signum):
     run = tmp_path / "run"
     launcher, log = _start_graph(ros_node, tmp_path, "--record", str(run))
     pids = _pids(log.read_text())
     time.sleep(2.0)
-    os.killpg(launcher.pid, signal.SIGINT)
+    os.killpg(launcher.pid, signum)
     try:
         launcher.wait(timeout=60)
     finally:

@@ -3,8 +3,6 @@
 import control
 import numpy as np
 import pytest
-from ros_processes import CONFIG
-
 from pamplate_control.config import design, load_controller_config
 from pamplate_control.lqr import (
     BrysonLimits,
@@ -16,6 +14,7 @@ from pamplate_control.lqr import (
     weight_matrix,
 )
 from pamplate_sim.plant import linear_model, load_plant_params
+from ros_processes import CONFIG
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 LIMITS = BrysonLimits(position=0.05, velocity=0.2, angle=0.05, angular_rate=0.5, pressure_difference=1e5, voltage=2.0)

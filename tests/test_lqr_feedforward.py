@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
-from ros_processes import CONFIG
-
 from pamplate_control.feedforward import ORDER, feedforward_from_model
 from pamplate_sim.plant import linear_model, load_plant_params
+from ros_processes import CONFIG
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 A, B = linear_model(PARAMS)

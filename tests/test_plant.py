@@ -114,7 +114,7 @@ def test_antagonistic_pair_torque_is_lever_times_force_difference(params):
     p_a, p_b = 4.0e5, 1.5e5
     torque = params.lever_arm * (force(p_a) - force(p_b))
     assert params.torque_gain * (p_a - p_b) == pytest.approx(torque, rel=1e-12)
-    # About 290 N at 6 bar and eps0 = 0.1 for a DMSP-10 (Festo: 630 N at 6 bar, eps = 0).
+    # About 370 N at 6 bar and eps0 = 0.1 for a DMSP-10 (Festo: 630 N at 6 bar, eps = 0).
     assert 200 < force(6e5) < 630
 
 

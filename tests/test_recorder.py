@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from pamplate_bringup.bag_writer import EXPERIMENT_KEY, offered_qos, typestore_with
 from pamplate_bringup.recorder_node import type_name
+from rclpy.serialization import deserialize_message
 from ros_processes import isolated_env, share, start, stop, wait_for
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
@@ -98,8 +99,11 @@ def test_recorded_bag_holds_every_topic_with_its_content_and_qos(ros_node, tmp_p
         topics = {c.topic: c for c in reader.connections}
         assert set(topics) == {ros_node.resolve_topic_name(name) for name in sent}
         received = {name: [] for name in topics}
+        as_project_types = {name: [] for name in topics}
+        contract = {ros_node.resolve_topic_name(t.name): t.type for t in pamplate_topics.ALL}
         for connection, _, raw in reader.messages():
             received[connection.topic].append(reader.deserialize(raw, connection.msgtype))
+            as_project_types[connection.topic].append(deserialize_message(bytes(raw), contract[connection.topic]))
     for name, count in sent.items():
         topic = pamplate_topics.ALL[[t.name for t in pamplate_topics.ALL].index(name)]
         got = received[ros_node.resolve_topic_name(name)]
@@ -112,6 +116,10 @@ def test_recorded_bag_holds_every_topic_with_its_content_and_qos(ros_node, tmp_p
     assert [m.sequence for m in valves] == list(range(sent["valve_command"]))
     assert [m.valve_x for m in valves] == pytest.approx([5.0 + 1e-3 * k for k in range(len(valves))])
     assert all(m.trajectory == "circle" for m in received["/reference"])
+    # The stored bytes are the project's rclpy types, field for field.
+    assert [m.sequence for m in as_project_types["/valve_command"]] == list(range(sent["valve_command"]))
+    assert [m.dp_y for m in as_project_types["/state/true"]] == [float(k) for k in range(sent["state/true"])]
+    assert [m.faults for m in as_project_types["/controller/status"]] == list(range(sent["controller/status"]))
 
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap" and meta["version"] == 9

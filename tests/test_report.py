@@ -22,10 +22,11 @@ from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.bag_writer import BagWriter, offered_qos, typestore_with
 from pamplate_bringup.experiment_data import ExperimentBuilder
 from pamplate_bringup.recorder_node import type_name
+from pamplate_bringup.report import ReportError, write_report
 from pamplate_bringup.report import main as report_main
-from pamplate_bringup.report import write_report
 from rclpy.serialization import serialize_message
 from ros_processes import executable, share
+from sensor_msgs.msg import Imu
 
 from pamplate_bringup import analysis
 from pamplate_msgs.msg import ControllerStatus, PlateState, Reference, Touchscreen, ValveCommand
@@ -151,6 +152,7 @@ def test_metrics_have_the_closed_form_answers():
     assert m["faults"]["controller"]["ball_lifted"]["first_s"] == pytest.approx(3.0, abs=1e-6)
     assert m["faults"]["modes"]["failsafe"] == pytest.approx(0.5 / END, abs=2e-3)
     assert [d["message"] for d in m["faults"]["diagnostics"]] == ["command stale"]
+    assert m["faults"]["controller_messages"] == [{"message": "ball lifted", "first_s": 3.0, "times": 1}]
     assert m["rates"]["touchscreen"]["rate_hz"] == pytest.approx(200.0, rel=1e-6)
     assert m["rates"]["valve_command"]["rate_hz"] == pytest.approx(100.0, rel=1e-6)
     assert m["estimation_rms_error"]["x"] == pytest.approx(1e-3, rel=1e-6)
@@ -225,3 +227,17 @@ def test_the_launchers_start_event_is_time_zero():
     assert m["settling"]["start_s"] == pytest.approx(PLACE_AT - 0.5)
     assert m["settling"]["settling_time_s"] == pytest.approx(_direct_metrics()["settling"]["settling_time_s"])
     assert m["rates"]["touchscreen"]["count"] == int((END - 0.5) * 200) + 1
+
+
+def test_a_bag_without_the_needed_topics_gives_a_clear_error(tmp_path):
+    store = typestore_with([("pamplate_msgs", share("pamplate_msgs") / "msg")])
+    writer = BagWriter(tmp_path / "bag", store)
+    imu = writer.add_topic("/imu", "sensor_msgs/msg/Imu", [offered_qos(T.SENSOR)])
+    writer.write(imu, T0, serialize_message(Imu()))
+    writer.close()
+    with pytest.raises(ReportError, match="no ball position"):
+        write_report(tmp_path / "bag", tmp_path / "report")
+    empty = BagWriter(tmp_path / "empty", store)
+    empty.close()
+    with pytest.raises(ReportError, match="no messages"):
+        write_report(tmp_path / "empty", tmp_path / "report2")

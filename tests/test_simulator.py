@@ -87,6 +87,13 @@ def stamp(t) -> float:
     return t.sec + t.nanosec * 1e-9
 
 
+def assert_on_clock(stamps, period: float) -> None:
+    """Stamps are on a ``period`` grid (a dropped best-effort message skips a multiple)."""
+    steps = np.diff(stamps) / period
+    assert np.min(steps) == pytest.approx(1.0, abs=1e-3)
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-3)
+
+
 def start_simulator(tmp_path, *parameters: str, name: str = "simulator"):
     domain = next_domain()
     args = ["--ros-args", *[item for p in parameters for item in ("-p", p)]] if parameters else []
@@ -115,12 +122,13 @@ def test_publishes_the_drivers_topics_at_the_configured_rates(sim):
     touches = [m for _, m in probe.received["touch"]]
     imus = [m for _, m in probe.received["imu"]]
     states = [m for _, m in probe.received["state"]]
-    # Stamps: exactly the sensor clocks (200 Hz, Y 1 ms after X). Arrival: best-effort on
-    # a loaded 2-core machine, so at least 80 % of the nominal 400 messages.
-    assert len(touches) >= 320 and len(imus) >= 320 and len(states) >= 320, log.read_text()
-    assert len(touches) <= 440 and len(imus) <= 440
-    spacing = np.diff([stamp(m.header.stamp) for m in imus])
-    assert np.median(spacing) == pytest.approx(5e-3, abs=2e-6)
+    # The rates are in the stamps (the sensor clocks: 200 Hz, Y 1 ms after X) and in the
+    # simulator's own diagnostics. Arrival is best effort to a probe that shares two
+    # cores with other test suites (load averages of 6 seen), so only a loose bound.
+    counts = (len(touches), len(imus), len(states))
+    assert min(counts) >= 100 and max(counts) <= 440, f"{counts}\n{log.read_text()}"
+    assert_on_clock([stamp(m.header.stamp) for m in imus], 5e-3)
+    assert_on_clock([stamp(m.x_stamp) for m in touches], 5e-3)
     assert all(stamp(m.y_stamp) - stamp(m.x_stamp) == pytest.approx(1e-3, abs=2e-6) for m in touches)
     assert abs(stamp(touches[-1].header.stamp) - time.time()) < 0.5  # wall-clock stamps
     touch = touches[-1]
@@ -132,7 +140,8 @@ def test_publishes_the_drivers_topics_at_the_configured_rates(sim):
     status = probe.latest("diag").status[0]
     values = {kv.key: kv.value for kv in status.values}
     assert float(values["touchscreen_rate [Hz]"]) == pytest.approx(200.0, abs=1.0)
-    assert float(values["real_time_factor_achieved"]) == pytest.approx(1.0, abs=0.1)
+    assert float(values["imu_rate [Hz]"]) == pytest.approx(200.0, abs=1.0)
+    assert float(values["real_time_factor_achieved"]) == pytest.approx(1.0, abs=0.15)
 
 
 def test_valve_command_tilts_the_plate_then_stale_command_goes_neutral(sim):
@@ -140,15 +149,23 @@ def test_valve_command_tilts_the_plate_then_stale_command_goes_neutral(sim):
     assert probe.call("sim/reset").success
     probe.clear()
     probe.command(5.02, 5.0, seconds=0.15)  # small: the open-loop plate is unstable
-    stopped = time.time()
-    probe.spin(0.05)
-    state = probe.latest("state")
-    assert state.dp_x > 500.0 and state.theta_x_dot > 0 and state.dp_y == 0.0
-    assert probe.latest("imu").angular_velocity.y < 0  # REP-103: -theta_x_dot
-    peak = max(m.dp_x for _, m in probe.received["state"])
-    probe.spin(0.6)  # command_timeout 0.1 s, then 5 tau_v of decay to neutral's dp = 0
-    later = [m for _, m in probe.received["state"] if stamp(m.header.stamp) > stopped + 0.45]
-    assert later and all(abs(m.dp_x) < 0.02 * peak for m in later)
+
+    def tilting():
+        return any(m.dp_x > 500.0 and m.theta_x_dot > 0.1 and m.dp_y == 0.0 for _, m in probe.received["state"])
+
+    assert wait_for(tilting, 3.0, spin=probe.spin), "no tilt towards +theta_x"
+    # REP-103: angular_velocity.y = -theta_x_dot (beyond the -0.0017 rad/s bias and noise).
+    assert wait_for(lambda: any(m.angular_velocity.y < -0.1 for _, m in probe.received["imu"]), 3.0,
+                    spin=probe.spin)
+    probe.spin(0.8)  # command_timeout 0.1 s, then the lag decays towards neutral's dp = 0
+    # dp_x rises while a command is held and falls once it ran out; from its last rise on
+    # (in simulated time, whatever the load did to the command stream) it decays.
+    states = [m for _, m in probe.received["state"]]
+    rising = [b for a, b in zip(states, states[1:], strict=False) if b.dp_x > a.dp_x]
+    last_rise = rising[-1]
+    later = [m for m in states if stamp(m.header.stamp) > stamp(last_rise.header.stamp) + 5 * 0.05]
+    assert later, "no state 5 tau_v after the command ran out"
+    assert all(abs(m.dp_x) < 0.01 * last_rise.dp_x for m in later)  # exp(-5) = 0.7 %
     assert probe.call("sim/reset").success
 
 
@@ -220,6 +237,29 @@ def test_fast_mode_publishes_clock_and_is_not_wall_locked(tmp_path):
         touch = probe.latest("touch")
         assert stamp(touch.header.stamp) < 1e6  # simulated time, not wall time
         assert round(touch.y_stamp.nanosec % 5_000_000) == 1_000_000  # Y at k * 5 ms + 1 ms
+    finally:
+        probe.close()
+        assert stop(process) == 0, log.read_text()
+
+
+def test_configured_rates_are_the_published_rates(tmp_path):
+    domain, process, log = start_simulator(
+        tmp_path, "touchscreen.rate:=100.0", "touchscreen.x_to_y_delay:=0.002", "imu.rate:=250.0"
+    )
+    probe = Probe(domain)
+    try:
+        assert wait_for(lambda: len(probe.received["imu"]) > 10, 30, spin=probe.spin), log.read_text()
+        probe.clear()
+        probe.spin(1.5)
+        touch_stamps = [stamp(m.x_stamp) for _, m in probe.received["touch"]]
+        imu_stamps = [stamp(m.header.stamp) for _, m in probe.received["imu"]]
+        assert_on_clock(touch_stamps, 0.010)
+        assert_on_clock(imu_stamps, 0.004)
+        assert all(stamp(m.y_stamp) - stamp(m.x_stamp) == pytest.approx(2e-3, abs=2e-6)
+                   for _, m in probe.received["touch"])
+        # Arrivals: best effort on a shared, loaded machine; the stamps above are the clocks.
+        counts = (len(touch_stamps), len(imu_stamps))
+        assert 0.25 * 150 <= counts[0] <= 1.1 * 150 and 0.25 * 375 <= counts[1] <= 1.1 * 375, counts
     finally:
         probe.close()
         assert stop(process) == 0, log.read_text()

@@ -2,9 +2,6 @@
 
 import numpy as np
 import pytest
-from ros_processes import CONFIG
-
-from pamplate_control import reference_config
 from pamplate_control.config import read_parameters
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.trajectories import (
@@ -17,6 +14,9 @@ from pamplate_control.trajectories import (
     check_feasible,
 )
 from pamplate_sim.plant import linear_model, load_plant_params
+from ros_processes import CONFIG
+
+from pamplate_control import reference_config
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 FF = feedforward_from_model(*linear_model(PARAMS))

@@ -330,12 +330,12 @@ static void sensor_cycle(uint32_t start_us) {
 void setup() {
   valves_start_neutral();
   Serial.begin(BAUD);
+  send_hello();  // first, so that the host hears any fault that follows
   Wire.begin();
   Wire.setClock(400000);
   Wire.setWireTimeout(WIRE_TIMEOUT_US, true);
   imu_ok = mpu_start();
   imu_retry_ms = millis();
-  send_hello();
   next_cycle_us = micros();
   next_status_ms = millis();
   wdt_enable(WDTO_250MS);  // the loop takes ~3 ms; a hang resets the board (valves neutral)

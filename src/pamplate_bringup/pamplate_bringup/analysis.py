@@ -171,7 +171,7 @@ def control_effort(data: ExperimentData, options: Options) -> dict:
 
 
 def faults(data: ExperimentData) -> dict:
-    result: dict = {"controller": {}, "modes": {}, "diagnostics": []}
+    result: dict = {"controller": {}, "modes": {}, "diagnostics": [], "controller_messages": []}
     status = data.series.get("status")
     if status is not None and len(status) > 1:
         dt = np.diff(status.t, append=status.t[-1] + np.median(np.diff(status.t)))
@@ -193,6 +193,11 @@ def faults(data: ExperimentData) -> dict:
                                       "first_s": note.t, "count": 0})
         entry["count"] += 1
     result["diagnostics"] = list(seen.values())
+    messages: dict[str, dict] = {}
+    for note in data.status_messages:
+        entry = messages.setdefault(note.message, {"message": note.message, "first_s": note.t, "times": 0})
+        entry["times"] += 1
+    result["controller_messages"] = list(messages.values())
     return result
 
 

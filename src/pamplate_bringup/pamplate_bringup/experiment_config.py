@@ -21,6 +21,13 @@ from pamplate_bringup.graph import NodeSpec
 from pamplate_bringup.scenario import Scenario
 
 
+def runs_dir() -> Path:
+    """Where runs go: $PAMPLATE_RUNS, else runs/ of the workspace (git-ignored), else ./runs."""
+    if os.environ.get("PAMPLATE_RUNS"):
+        return Path(os.environ["PAMPLATE_RUNS"])
+    return Path(os.environ.get("PAMPLATE_ROOT", ".")) / "runs"
+
+
 def git_revision(directory: Path) -> dict[str, object]:
     """Commit and dirty flag of the checkout holding ``directory`` (symlinks followed)."""
     where = Path(directory).resolve()

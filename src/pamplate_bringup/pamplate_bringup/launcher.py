@@ -28,12 +28,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from pamplate_bringup import experiment_config, graph
+from pamplate_bringup.experiment_config import runs_dir
 from pamplate_bringup.experiment_data import START_EVENT
 from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
 from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
 from pamplate_bringup.scenario_runner import ScenarioRunner
 
-STARTUP_TIMEOUT = 60.0   # [s] for every node to appear and the recorder to subscribe
 SETTLE = 1.0             # [s] the graph must look complete this long before t = 0
 POLL = 0.02              # [s]
 
@@ -44,13 +44,6 @@ class RunFailed(Exception):
 
 def default_config_dir() -> Path:
     return Path(get_package_share_directory("pamplate_bringup")) / "config"
-
-
-def runs_dir() -> Path:
-    """$PAMPLATE_RUNS, else runs/ of the workspace (git-ignored), else ./runs."""
-    if os.environ.get("PAMPLATE_RUNS"):
-        return Path(os.environ["PAMPLATE_RUNS"])
-    return Path(os.environ.get("PAMPLATE_ROOT", ".")) / "runs"
 
 
 def default_run_dir(label: str) -> Path:
@@ -86,6 +79,8 @@ def parser() -> argparse.ArgumentParser:
                    help="record a bag (and write the report) in DIR (default: runs/<date-time>[-scenario])")
     p.add_argument("--no-report", action="store_true", help="with --record: do not write the report")
     p.add_argument("--config-dir", type=Path, help="directory of the YAML files (default: the installed config)")
+    p.add_argument("--startup-timeout", type=float, default=60.0,
+                   help="[s] for every node to come up (and, simulated, the controller to be active)")
     p.add_argument("--stop-timeout", type=float, default=10.0,
                    help="[s] each node gets this long to stop on SIGINT before it is killed")
     return p
@@ -116,8 +111,9 @@ class Launch:
     """One run of the graph: start, wait until up, events, stop in order."""
 
     def __init__(self, nodes: list[graph.NodeSpec], config_dir: Path, overrides_dir: Path, scenario: Scenario,
-                 supervisor: Supervisor, env: dict[str, str]):
+                 supervisor: Supervisor, env: dict[str, str], startup_timeout: float = 60.0):
         self.nodes = nodes
+        self.startup_timeout = startup_timeout
         self.config_dir = config_dir
         self.overrides_dir = overrides_dir
         for spec in nodes:
@@ -158,8 +154,15 @@ class Launch:
             runner = ScenarioRunner(context)
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(runner)
+            deadline = time.monotonic() + self.startup_timeout
             for name, command in self.commands().items():
                 self.supervisor.start(name, command, self.env)
+                # One at a time: on a small machine the controller's first seconds are not
+                # spent competing with the other nodes' start-up.
+                while runner.missing_nodes([name]) and not self.stop_requested:
+                    if time.monotonic() > deadline:
+                        raise RunFailed(f"{name} did not appear on the graph within {self.startup_timeout:g} s")
+                    self._wait(executor, 0.05)
             self._wait_until_up(runner, executor)
             if not self.stop_requested:
                 self._run_events(runner, executor)
@@ -170,7 +173,7 @@ class Launch:
 
     def _wait_until_up(self, runner, executor) -> None:
         names = [spec.name for spec in self.nodes]
-        deadline = time.monotonic() + STARTUP_TIMEOUT
+        deadline = time.monotonic() + self.startup_timeout
         complete_since = None
         while not self.stop_requested:
             self._wait(executor, 0.1)
@@ -186,12 +189,13 @@ class Launch:
             if missing:
                 complete_since = None
                 if now > deadline:
-                    raise RunFailed(f"not up after {STARTUP_TIMEOUT:.0f} s: {', '.join(missing)}")
+                    raise RunFailed(f"not up after {self.startup_timeout:g} s: {', '.join(missing)}")
                 continue
             complete_since = complete_since or now
             if now - complete_since >= SETTLE:
                 self.supervisor.say(f"graph is up: {', '.join(names)}")
                 runner.announce(START_EVENT, f"graph up, scenario {self.scenario.name or '(none)'}")
+                runner.stop_watching_status()
                 return
 
     def _run_events(self, runner, executor) -> None:
@@ -245,7 +249,8 @@ def main(argv=None) -> int:
 
 def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scenario, run_dir: Path | None) -> int:
     supervisor = Supervisor(log_dir=run_dir / "logs" if run_dir else None, stop_timeout=args.stop_timeout)
-    launch = Launch(nodes, config_dir, overrides_dir, scenario, supervisor, node_environment(os.environ))
+    launch = Launch(nodes, config_dir, overrides_dir, scenario, supervisor, node_environment(os.environ),
+                    args.startup_timeout)
     if run_dir:
         record = experiment_config.experiment_record(nodes, launch.commands(), config_dir, overrides_dir, scenario,
                                                      [Path(sys.argv[0]).name, *(argv or sys.argv[1:])])

@@ -65,10 +65,9 @@ class NodeProcess:
     def __init__(self, name: str, argv: Sequence[str], env: Mapping[str, str], out: TextIO,
                  out_lock: threading.Lock, log_file: Path | None = None):
         self.name = name
-        self.argv = list(argv)
         self.tail: deque[str] = deque(maxlen=_TAIL_LINES)
         self.process = subprocess.Popen(
-            self.argv, env=dict(env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            list(argv), env=dict(env), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
         self._log = log_file.open("w", encoding="utf-8") if log_file else None
         self._reader = threading.Thread(target=self._pump, args=(out, out_lock), daemon=True,

@@ -18,11 +18,13 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
 
 from pamplate_bringup.bag_writer import EXPERIMENT_FILE, EXPERIMENT_KEY, BagWriter, offered_qos, typestore_with
+from pamplate_bringup.experiment_config import runs_dir
 
 #: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
 QUEUE_DEPTH = 200
@@ -52,7 +54,7 @@ class Recorder(Node):
         contract = {t.name: t for t in pamplate_topics.ALL}
         output = self.declare_parameter(
             "output", "", ParameterDescriptor(
-                description="bag directory to create (must not exist); empty: pamplate_<date>_<time> here",
+                description="bag directory to create (must not exist); empty: runs/pamplate_<date>_<time>",
                 read_only=True)).value
         topics = self.declare_parameter(
             "topics", [t.name for t in pamplate_topics.ALL], ParameterDescriptor(
@@ -72,7 +74,7 @@ class Recorder(Node):
             raise ValueError(f"parameter 'chunk_period' must be > 0 s, got {chunk_period}")
         self.wanted = {self.resolve_topic_name(name): contract[name] for name in topics}
 
-        self.path = Path(output or datetime.now().strftime("pamplate_%Y%m%d_%H%M%S"))
+        self.path = Path(output) if output else runs_dir() / datetime.now().strftime("pamplate_%Y%m%d_%H%M%S")
         config_text = self._experiment_text(experiment)
         msg_dir = Path(get_package_share_directory("pamplate_msgs")) / "msg"
         self.bag = BagWriter(self.path, typestore_with([("pamplate_msgs", msg_dir)]), chunk_period,
@@ -136,7 +138,13 @@ def main(args=None):
     recorder = None
     try:
         recorder = Recorder()
-        rclpy.spin(recorder)
+        # The C++ events executor: a third of the default one's CPU per message (8 % of a
+        # core instead of 24 % at the rig's 1,300 messages/s: bench/recorder_throughput.py).
+        # Its spin() never ran our timers here; spin_once in a loop does.
+        executor = EventsExecutor()
+        executor.add_node(recorder)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, OSError, WriterError) as error:

@@ -39,7 +39,8 @@ def _fmt(value, scale: float = 1.0, digits: int = 1) -> str:
 
 def markdown(metrics: dict, bag: Path) -> str:
     lines = [f"# Experiment report: `{bag}`", "",
-             f"Ball position from `{metrics['position_source']}`; {metrics['duration_s']:.1f} s recorded.", ""]
+             f"Ball position from `{metrics['position_source']}`; {metrics['duration_s']:.1f} s recorded.", "",
+             "![overview](figures/overview.png)", ""]
     s = metrics["settling"]
     if s:
         band = metrics["options"]["settle_band"]
@@ -91,6 +92,9 @@ def markdown(metrics: dict, bag: Path) -> str:
                   for d in faults["diagnostics"]]
     else:
         lines += ["", "No diagnostics above OK."]
+    if faults["controller_messages"]:
+        lines += ["", "| controller said | first [s] | times |", "| --- | --- | --- |"]
+        lines += [f"| {m['message']} | {m['first_s']:.2f} | {m['times']} |" for m in faults["controller_messages"]]
     lines.append("")
     if metrics["estimation_rms_error"]:
         lines += ["## Estimation (RMS of estimate - true)", "", "| state | RMS error |", "| --- | --- |"]
@@ -115,10 +119,10 @@ def write_report(bag: Path, out: Path, options: analysis.Options | None = None) 
     if not is_complete(bag):
         recovered = recover(bag)
         print(f"report: {bag} was not closed (recorder killed?): recovered {recovered.message_count} messages")
-    data, config = read_bag(bag)
     try:
+        data, config = read_bag(bag)
         result = analysis.metrics(data, options or analysis.Options())
-    except ValueError as error:
+    except ValueError as error:  # no messages, no ball position, no reference
         raise ReportError(f"{bag}: {error}") from None
     out.mkdir(parents=True, exist_ok=True)
     figures = out / "figures"

@@ -54,11 +54,17 @@ class ScenarioRunner(Node):
         self.controller_mode: int | None = None
         self.controller_message = ""
         status = pamplate_topics.CONTROLLER_STATUS
-        self.create_subscription(status.type, status.name, self._on_status, status.qos)
+        self._status = self.create_subscription(status.type, status.name, self._on_status, status.qos)
 
     def _on_status(self, msg) -> None:
         self.controller_mode = msg.mode
         self.controller_message = msg.message
+
+    def stop_watching_status(self) -> None:
+        """After start-up: 200 status messages a second are CPU the experiment needs."""
+        if self._status is not None:
+            self.destroy_subscription(self._status)
+            self._status = None
 
     @property
     def controller_active(self) -> bool:

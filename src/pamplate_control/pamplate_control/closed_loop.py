@@ -18,12 +18,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from pamplate_control.config import ControllerConfig, build_loop
-from pamplate_control.trajectories import Center, Trajectory
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.plant import PlantParams
 from pamplate_sim.sensors import ImuConfig, ImuModel, TouchscreenConfig, TouchscreenModel
+
+from pamplate_control.config import ControllerConfig, build_loop
+from pamplate_control.trajectories import Center, Trajectory
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ def run_rig(
     imu: ImuConfig,
     x0: np.ndarray,
     duration: float,
-    trajectory: Trajectory | Sequence[Trajectory] = Center(),
+    trajectory: Trajectory | Sequence[Trajectory] | None = None,
     seed: int = 0,
     control_phase: float = 2e-3,
     disturb: Callable[[float, BatchPlant], None] | None = None,
@@ -58,7 +58,7 @@ def run_rig(
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
-    ``trajectory`` (one, or one per plant) feeds the reference every period, as the
+    ``trajectory`` (one, or one per plant; default the centre) feeds the reference every period, as the
     reference node would; ``disturb(t, plant)`` is called before each control step and
     may change the plant's state (a push, a lifted ball). ``plant_params`` (one per
     plant) makes the simulated plants differ from ``params``, which the controller uses.
@@ -67,6 +67,7 @@ def run_rig(
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
+    trajectory = Center() if trajectory is None else trajectory
     trajectories = [trajectory] * n if isinstance(trajectory, Trajectory) else list(trajectory)
     rng = np.random.default_rng(seed)
     plant = BatchPlant(params if plant_params is None else plant_params, x0)

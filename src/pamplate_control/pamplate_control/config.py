@@ -15,13 +15,13 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pamplate_sim.plant import STATE_SIZE, PlantParams
 
 from pamplate_control.control_loop import ControlLoop
 from pamplate_control.estimator import EstimatorConfig, KalmanEstimator
 from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
-from pamplate_sim.plant import STATE_SIZE, PlantParams
 
 #: Parameter groups made of one dataclass each: prefix -> class.
 GROUPS = {"bryson": BrysonLimits, "estimator": EstimatorConfig, "failsafe": FailsafeConfig}
@@ -34,7 +34,10 @@ SCALARS = {
 #: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
 WEIGHTS = {
     "lqr.q": (STATE_SIZE, "explicit LQR state weight Q: 10 diagonal or 100 row-major values (overrides bryson.*)"),
-    "lqr.r": (INPUT_SIZE, "explicit LQR input weight R [1/V^2]: 2 diagonal or 4 row-major values (overrides bryson.voltage)"),
+    "lqr.r": (
+        INPUT_SIZE,
+        "explicit LQR input weight R [1/V^2]: 2 diagonal or 4 row-major values (overrides bryson.voltage)",
+    ),
 }
 
 

@@ -13,14 +13,19 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from itertools import groupby
 
 import numpy as np
+from pamplate_sim.plant import PlantParams
 
 from pamplate_control import failsafe
 from pamplate_control.estimator import KalmanEstimator
 from pamplate_control.feedforward import ORDER, POSITION_STATES, Feedforward
 from pamplate_control.lqr import LqrDesign
-from pamplate_sim.plant import PlantParams
+
+#: A touchscreen innovation beyond this many predicted standard deviations (and the
+#: configured distance) is a jump, not noise.
+JUMP_SIGMAS = 10.0
 
 
 @dataclass
@@ -61,6 +66,7 @@ class ControlLoop:
         self._applied = np.zeros(2)  # [V off neutral] command held since the last period
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (since [s], applied), newest first
         self._running_since: float | None = None  # estimator start time; None while reset
+        self._restart_reason = "estimator settling"
         self._last_step: float | None = None
 
     # Samples ------------------------------------------------------------------------
@@ -106,20 +112,20 @@ class ControlLoop:
         if faults:
             return self._neutral(now, faults, reasons)
         if self._running_since is None:
-            self._running_since = now
+            self._running_since, self._restart_reason = now, "estimator settling"
         else:
             self.estimator.predict(dt, self._applied)
-        self._fuse(now)
+        jump = self._fuse(now)
+        if jump is not None:
+            self._running_since, self._restart_reason = now, jump
         estimate = self.estimator.x
-        bad, reasons = failsafe.estimate_faults(
-            estimate, self.params.plate_width / 2, self.params.plate_length / 2
-        )
+        bad, reasons = failsafe.estimate_faults(estimate, self.params.plate_width / 2, self.params.plate_length / 2)
         if bad:
             return self._neutral(now, bad, reasons)
         x_ref, u_ff = self._reference_state(derivatives)
         if now - self._running_since < self.config.warmup:
             self._applied = np.zeros(2)
-            return self._command(self._applied, failsafe.MODE_WAITING, 0, "estimator settling", x_ref)
+            return self._command(self._applied, failsafe.MODE_WAITING, 0, self._restart_reason, x_ref)
         u = u_ff - self.design.gain @ (estimate - x_ref)
         p = self.params
         voltage = np.clip(p.valve_neutral_voltage + u, p.valve_min_voltage, p.valve_max_voltage)
@@ -128,18 +134,29 @@ class ControlLoop:
         saturated = voltage != p.valve_neutral_voltage + u
         return self._command(self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated)
 
-    def _fuse(self, now: float) -> None:
+    def _fuse(self, now: float) -> str | None:
+        """Fuse the pending samples; on a touchscreen jump restart the estimator and say why."""
         inputs, end = [], now
         for since, u in self._history:
             inputs.append((end - since, u))
             end = since
         inputs = inputs or [(0.0, self._applied)]
+        gate = (self.config.position_jump, JUMP_SIGMAS)
+        jump = None
         for samples in (self._touch, self._imu):
-            for stamp, name, value in samples.pending:
+            for stamp, group in groupby(samples.pending, key=lambda sample: sample[0]):
                 age = max(0.0, now - stamp)
-                if age <= self.estimator.max_age:
-                    self.estimator.update(name, value, age, inputs)
+                if age > self.estimator.max_age:
+                    continue
+                values = [(name, value) for _, name, value in group]
+                touch = values[0][0].startswith("touch")
+                if None in self.estimator.update_group(values, age, inputs, gate if touch else None):
+                    name, value = values[0]
+                    jump = f"estimator restarted: the touchscreen {name[-1]} jumped to {value:.3f} m"
+                    self.estimator.reset()
+                    self.estimator.update_group(values, age, inputs)
             samples.pending.clear()
+        return jump
 
     def _reference_fresh(self, now: float) -> bool:
         return self._reference is None or now - self._reference[0] <= self.config.reference_timeout

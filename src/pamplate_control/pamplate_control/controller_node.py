@@ -15,7 +15,8 @@ import numpy as np
 import pamplate_topics as topics
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
+from pamplate_sim.plant import STATE_NAMES
+from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -24,8 +25,7 @@ from pamplate_control.config import WEIGHTS, ControllerConfig, build_loop, descr
 from pamplate_control.feedforward import ORDER
 from pamplate_control.node_parameters import current, declare, installed_defaults
 from pamplate_control.timing import LoopTiming
-from pamplate_sim.plant import STATE_NAMES
-from pamplate_sim.plant_parameters import declare_plant_parameters
+from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
 
 #: Parameters whose change only needs new gains; any other change restarts the estimator.
 GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward")
@@ -49,7 +49,9 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
 
-        self._valve = self.create_publisher(topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, topics.VALVE_COMMAND.qos)
+        self._valve = self.create_publisher(
+            topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, topics.VALVE_COMMAND.qos
+        )
         self._status = self.create_publisher(
             topics.CONTROLLER_STATUS.type, topics.CONTROLLER_STATUS.name, topics.CONTROLLER_STATUS.qos
         )
@@ -59,7 +61,9 @@ class ControllerNode(Node):
         self._diagnostics = self.create_publisher(
             topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos
         )
-        self.create_subscription(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, self._on_touch, topics.TOUCHSCREEN.qos)
+        self.create_subscription(
+            topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, self._on_touch, topics.TOUCHSCREEN.qos
+        )
         self.create_subscription(topics.IMU.type, topics.IMU.name, self._on_imu, topics.IMU.qos)
         self.create_subscription(topics.REFERENCE.type, topics.REFERENCE.name, self._on_reference, topics.REFERENCE.qos)
         self._sequence = 0
@@ -67,9 +71,8 @@ class ControllerNode(Node):
         self.timing = LoopTiming()
         self._timer = self.create_timer(self.config.period, self._tick)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
-        self.get_logger().info(
-            f"LQR at {self.config.rate:g} Hz, closed-loop |z| max {np.abs(self.loop.design.closed_loop_poles).max():.4f}"
-        )
+        poles = np.abs(self.loop.design.closed_loop_poles).max()
+        self.get_logger().info(f"LQR at {self.config.rate:g} Hz, closed-loop |z| max {poles:.4f}")
 
     # Parameters ---------------------------------------------------------------------
 
@@ -114,7 +117,9 @@ class ControllerNode(Node):
         try:
             loop = build_loop(plant, self.config)
         except ValueError as error:
-            self.get_logger().error(f"plant parameters changed, but no controller for them: {error}; keeping the old one")
+            self.get_logger().error(
+                f"plant parameters changed, but no controller for them: {error}; keeping the old one"
+            )
             return
         self.plant, self.loop = plant, loop
 
@@ -128,7 +133,18 @@ class ControllerNode(Node):
         self.loop.imu(seconds(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z))
 
     def _on_reference(self, msg) -> None:
-        values = [msg.x, msg.y, msg.x_dot, msg.y_dot, msg.x_ddot, msg.y_ddot, msg.x_jerk, msg.y_jerk, msg.x_snap, msg.y_snap]
+        values = [
+            msg.x,
+            msg.y,
+            msg.x_dot,
+            msg.y_dot,
+            msg.x_ddot,
+            msg.y_ddot,
+            msg.x_jerk,
+            msg.y_jerk,
+            msg.x_snap,
+            msg.y_snap,
+        ]
         self.loop.reference(seconds(msg.header.stamp), np.reshape(values, (ORDER + 1, 2)))
 
     def _tick(self) -> None:

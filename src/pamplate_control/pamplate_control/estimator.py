@@ -25,9 +25,8 @@ from functools import lru_cache
 
 import control
 import numpy as np
-from scipy.linalg import expm
-
 from pamplate_sim.plant import STATE_SIZE
+from scipy.linalg import expm
 
 #: Discretizations are cached per elapsed time rounded to this step [s].
 TIME_QUANTUM = 1e-4
@@ -125,7 +124,10 @@ class KalmanEstimator:
         self._density = np.diag(config.process_density() / s**2)
         self._augmented = np.zeros((n + m, n + m))
         self._augmented[:n, :n], self._augmented[:n, n:] = self.a, self.b
-        self._discretized = lru_cache(maxsize=512)(self._discretize)
+        self._transition = lru_cache(maxsize=4096)(self._compute_transition)
+        self._noise = lru_cache(maxsize=512)(self._compute_noise)
+        for steps in range(round(max_age / TIME_QUANTUM) + 1):  # every sample age: no expm while running
+            self._transition(steps)
         self.reset()
 
     @property
@@ -143,52 +145,86 @@ class KalmanEstimator:
         self._x = np.zeros(STATE_SIZE)
         self._p = np.eye(STATE_SIZE)
 
-    def _discretize(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Phi(dt), Gamma(dt), process covariance Qd(dt) (Van Loan) and Phi(-dt) for dt = steps * quantum."""
-        dt = steps * TIME_QUANTUM
+    def _compute_transition(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Phi(dt), Gamma(dt) and Phi(-dt) for dt = steps * TIME_QUANTUM."""
         n = STATE_SIZE
-        both = expm(self._augmented * dt)
+        both = expm(self._augmented * steps * TIME_QUANTUM)
         phi, gamma = both[:n, :n], both[:n, n:]
+        return phi, gamma, np.linalg.inv(phi)
+
+    def _compute_noise(self, steps: int) -> np.ndarray:
+        """Process covariance Qd(dt) (Van Loan) for dt = steps * TIME_QUANTUM."""
+        n = STATE_SIZE
         van_loan = np.zeros((2 * n, 2 * n))
         van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -self.a, self._density, self.a.T
-        blocks = expm(van_loan * dt)
-        q = phi @ blocks[:n, n:]
-        return phi, gamma, (q + q.T) / 2, np.linalg.inv(phi)
+        blocks = expm(van_loan * steps * TIME_QUANTUM)
+        q = self._transition(steps)[0] @ blocks[:n, n:]
+        return (q + q.T) / 2
 
     def predict(self, dt: float, u: np.ndarray) -> None:
         """Propagate over ``dt`` [s] with the valve voltage off neutral ``u`` held (ZOH)."""
-        phi, gamma, q, _ = self._discretized(max(0, round(dt / TIME_QUANTUM)))
+        steps = max(0, round(dt / TIME_QUANTUM))
+        phi, gamma, _ = self._transition(steps)
         self._x = phi @ self._x + gamma @ u
-        p = phi @ self._p @ phi.T + q
+        p = phi @ self._p @ phi.T + self._noise(steps)
         self._p = (p + p.T) / 2
 
-    def update(self, name: str, value: float, age: float, inputs: Sequence[tuple[float, np.ndarray]]) -> float:
+    def update(
+        self,
+        name: str,
+        value: float,
+        age: float,
+        inputs: Sequence[tuple[float, np.ndarray]],
+        gate: tuple[float, float] | None = None,
+    ) -> float | None:
         """Fuse one sample taken ``age`` [s] before the filter time. Returns the innovation.
 
         ``inputs``: the valve commands held over the recent past, newest first, as
         (duration [s], u [V off neutral]); the last one is taken to extend as far back
-        as needed.
+        as needed. ``gate`` = (absolute, sigmas): a sample whose innovation exceeds both
+        the absolute limit and that many predicted standard deviations is not fused
+        (None is returned): the measurement jumped, the model cannot explain it.
         """
-        state, back = self._x, np.eye(STATE_SIZE)
+        return self.update_group(((name, value),), age, inputs, gate)[0]
+
+    def update_group(
+        self,
+        samples: Sequence[tuple[str, float]],
+        age: float,
+        inputs: Sequence[tuple[float, np.ndarray]],
+        gate: tuple[float, float] | None = None,
+    ) -> list[float | None]:
+        """:meth:`update` for several (name, value) taken at the same instant (one retrodiction)."""
+        # x(t - age) = back @ x(t) - offset, undoing the held commands period by period.
+        back, offset = np.eye(STATE_SIZE), np.zeros(STATE_SIZE)
         remaining = age
         for k, (duration, u) in enumerate(inputs):
             step = remaining if k == len(inputs) - 1 else min(duration, remaining)
             if step <= 0:
                 break
-            _, gamma, _, phi_back = self._discretized(round(step / TIME_QUANTUM))
-            state, back = phi_back @ (state - gamma @ u), phi_back @ back
+            _, gamma, phi_back = self._transition(round(step / TIME_QUANTUM))
+            back, offset = phi_back @ back, phi_back @ (offset + gamma @ u)
             remaining -= step
-        h = self._c[name] @ back
-        innovation = value - self._c[name] @ state
-        ph = self._p @ h
-        gain = ph / (h @ ph + self.rows[name].std ** 2)
-        self._x = self._x + gain * innovation
-        self._p = self._p - np.outer(gain, ph)
-        return innovation
+        innovations = []
+        for name, value in samples:
+            c = self._c[name]
+            h = c @ back
+            innovation = value - (h @ self._x - c @ offset)
+            ph = self._p @ h
+            variance = h @ ph + self.rows[name].std ** 2
+            if gate is not None and abs(innovation) > max(gate[0], gate[1] * np.sqrt(variance)):
+                innovations.append(None)
+                continue
+            gain = ph / variance
+            self._x = self._x + gain * innovation
+            self._p = self._p - np.outer(gain, ph)
+            innovations.append(innovation)
+        return innovations
 
     def steady_state(self, period: float, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``control.dlqe`` at ``period`` with ``names`` all sampled each period: (gain L, prior P, poles)."""
-        phi, _, q, _ = self._discretized(round(period / TIME_QUANTUM))
+        steps = round(period / TIME_QUANTUM)
+        phi, q = self._transition(steps)[0], self._noise(steps)
         c = np.array([self._c[n] for n in names])
         r = np.diag([self.rows[n].std ** 2 for n in names])
         gain, prior, poles = control.dlqe(phi, np.eye(STATE_SIZE), c, q, r)

@@ -25,12 +25,23 @@ class FailsafeConfig:
     touchscreen_timeout: float = field(
         metadata={"unit": "s", "description": "oldest acceptable touchscreen sample; older: valves neutral"}
     )
-    imu_timeout: float = field(metadata={"unit": "s", "description": "oldest acceptable IMU sample; older: valves neutral"})
+    imu_timeout: float = field(
+        metadata={"unit": "s", "description": "oldest acceptable IMU sample; older: valves neutral"}
+    )
     warmup: float = field(
         metadata={"unit": "s", "description": "the estimator runs this long with neutral valves after a (re)start"}
     )
     reference_timeout: float = field(
-        metadata={"unit": "s", "description": "a set-point older than this is held at its position, derivatives dropped"}
+        metadata={
+            "unit": "s",
+            "description": "a set-point older than this is held at its position, derivatives dropped",
+        }
+    )
+    position_jump: float = field(
+        metadata={
+            "unit": "m",
+            "description": "a touchscreen reading this far (and 10 sigma) from the estimate restarts the estimator",
+        }
     )
 
     def __post_init__(self) -> None:

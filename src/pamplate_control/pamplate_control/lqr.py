@@ -11,9 +11,8 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
-from scipy.linalg import matrix_balance
-
 from pamplate_sim.plant import STATE_SIZE, PlantParams, linear_model
+from scipy.linalg import matrix_balance
 
 INPUT_SIZE = 2
 

@@ -37,7 +37,9 @@ def declare(
         try:
             node.declare_parameter(name, value, descriptor)
         except InvalidParameterTypeException as error:
-            raise ValueError(f"{name}: wrong type ({error}); write floating-point values with a decimal point") from None
+            raise ValueError(
+                f"{name}: wrong type ({error}); write floating-point values with a decimal point"
+            ) from None
     for name in optional_arrays:
         if name not in defaults:
             unit, text = describe(name)

@@ -6,6 +6,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from pamplate_sim.plant import PlantParams
+
 from pamplate_control.feedforward import Feedforward
 from pamplate_control.trajectories import (
     Center,
@@ -16,7 +18,6 @@ from pamplate_control.trajectories import (
     Trajectory,
     check_feasible,
 )
-from pamplate_sim.plant import PlantParams
 
 #: name -> (unit, description) of every parameter of config/reference.yaml.
 PARAMETERS = {
@@ -70,27 +71,34 @@ def rate(values: Mapping[str, Any]) -> float:
 
 
 def trajectory(values: Mapping[str, Any]) -> Trajectory:
-    """The trajectory the parameters select; ValueError naming the parameter at fault."""
+    """The trajectory the parameters select; ValueError naming the parameter at fault.
+
+    Every shape is built, so a bad value is refused even for a trajectory not selected.
+    """
     check_names(values)
     kind = values["trajectory"]
     if kind not in TRAJECTORIES:
         raise ValueError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, got {kind!r}")
     x, y = _number(values, "center_x"), _number(values, "center_y")
-    try:
-        if kind == "center":
-            return Center(x, y)
-        if kind == "circle":
-            direction = values["circle.direction"]
-            if isinstance(direction, bool) or direction not in (1, -1):
-                raise ValueError(f"direction must be 1 or -1, got {direction!r}")
-            return Circle(x, y, _number(values, "circle.radius"), _number(values, "circle.period"), int(direction))
-        if kind == "figure8":
-            return Figure8(
-                x, y, *(_number(values, f"figure8.{k}") for k in ("amplitude_x", "amplitude_y", "period"))
-            )
-        return Square(x, y, _number(values, "square.side"), _number(values, "square.period"))
-    except ValueError as error:
-        raise ValueError(f"{kind}.{error}") from None
+    direction = values["circle.direction"]
+    if isinstance(direction, bool) or direction not in (1, -1):
+        raise ValueError(f"circle.direction must be 1 or -1, got {direction!r}")
+    builders = {
+        "center": lambda: Center(x, y),
+        "circle": lambda: Circle(x, y, _number(values, "circle.radius"), _number(values, "circle.period"), direction),
+        "figure8": lambda: Figure8(
+            x, y, *(_number(values, f"figure8.{k}") for k in ("amplitude_x", "amplitude_y", "period"))
+        ),
+        "square": lambda: Square(x, y, _number(values, "square.side"), _number(values, "square.period")),
+    }
+    shapes = {}
+    for name, build in builders.items():
+        try:
+            shapes[name] = build()
+        except ValueError as error:
+            message = str(error)
+            raise ValueError(message if message.startswith(name) else f"{name}.{message}") from None
+    return shapes[kind]
 
 
 def transition_time(values: Mapping[str, Any]) -> float:
@@ -119,7 +127,9 @@ def limits(values: Mapping[str, Any], params: PlantParams) -> FeasibilityLimits:
     )
 
 
-def checked(candidate: Trajectory, feedforward: Feedforward, values: Mapping[str, Any], params: PlantParams) -> Trajectory:
+def checked(
+    candidate: Trajectory, feedforward: Feedforward, values: Mapping[str, Any], params: PlantParams
+) -> Trajectory:
     """``candidate`` if it is feasible on this rig, else ValueError with the reason."""
     check_feasible(candidate, feedforward, limits(values, params))
     return candidate

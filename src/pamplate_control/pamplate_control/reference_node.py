@@ -12,7 +12,8 @@ import sys
 
 import pamplate_topics as topics
 import rclpy
-from pamplate_msgs.msg import Reference
+from pamplate_sim.plant import linear_model
+from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -21,8 +22,7 @@ from pamplate_control import reference_config
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.node_parameters import current, declare, installed_defaults
 from pamplate_control.trajectories import Transition
-from pamplate_sim.plant import linear_model
-from pamplate_sim.plant_parameters import declare_plant_parameters
+from pamplate_msgs.msg import Reference
 
 
 class ReferenceNode(Node):

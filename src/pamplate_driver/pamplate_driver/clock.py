@@ -4,7 +4,9 @@ The Mega's micros() wraps every 71.6 min and runs off its own oscillator. Each
 reading is unwrapped against the previous one; the offset to host time is the
 smallest (host receive time - firmware time) seen in a sliding window: the frame
 that met the least serial/USB delay is the best estimate, and the window lets the
-offset follow the oscillator's drift. No ROS here.
+offset follow the oscillator's drift. A better frame lowers the offset gradually
+(at most ``slew`` of the firmware time elapsed), so stamps never run backwards.
+No ROS here.
 """
 
 from __future__ import annotations
@@ -16,18 +18,17 @@ _HALF = 1 << 31
 
 
 class FirmwareClock:
-    def __init__(self, window_ns: int = 2_000_000_000) -> None:
+    def __init__(self, window_ns: int = 2_000_000_000, slew: float = 0.1) -> None:
         self.window_ns = window_ns
+        self.slew = slew
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (the firmware restarted: its clock starts again at 0)."""
         self._last_us: int | None = None
         self._offsets: deque[tuple[int, int]] = deque()  # (host_ns, offset_ns), offsets increasing
-
-    @property
-    def synchronised(self) -> bool:
-        return bool(self._offsets)
+        self._offset_ns: int | None = None
+        self._observed_us = 0
 
     def unwrap(self, raw_us: int) -> int:
         """A u32 micros() reading as a monotonic microsecond count."""
@@ -40,13 +41,21 @@ class FirmwareClock:
 
     def observe(self, raw_us: int, host_ns: int) -> None:
         """A frame whose latest sample was taken at ``raw_us`` arrived at ``host_ns``."""
-        offset = host_ns - self.unwrap(raw_us) * 1000
+        firmware_us = self.unwrap(raw_us)
+        offset = host_ns - firmware_us * 1000
         while self._offsets and self._offsets[-1][1] >= offset:
             self._offsets.pop()
         self._offsets.append((host_ns, offset))
         while self._offsets[0][0] < host_ns - self.window_ns:
             self._offsets.popleft()
+        best = self._offsets[0][1]
+        if self._offset_ns is None or best >= self._offset_ns:
+            self._offset_ns = best
+        else:
+            elapsed_ns = max(firmware_us - self._observed_us, 0) * 1000
+            self._offset_ns = max(best, self._offset_ns - round(self.slew * elapsed_ns))
+        self._observed_us = firmware_us
 
     def to_host_ns(self, raw_us: int) -> int:
         """Host time [ns] of a firmware reading (call observe first)."""
-        return self.unwrap(raw_us) * 1000 + self._offsets[0][1]
+        return self.unwrap(raw_us) * 1000 + self._offset_ns

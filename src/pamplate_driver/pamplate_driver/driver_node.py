@@ -77,6 +77,8 @@ class DriverNode(Node):
             self.get_logger().warning(str(refused), throttle_duration_sec=1.0)
 
     def publish_touch(self, sample: TouchSample) -> None:
+        if not self.context.ok():  # Ctrl-C: rclpy is down, the link not stopped yet
+            return
         msg = Touchscreen()
         msg.header.stamp = Time(nanoseconds=sample.y_stamp_ns).to_msg()
         msg.header.frame_id = topics.PLATE_FRAME
@@ -88,6 +90,8 @@ class DriverNode(Node):
         self.touch_pub.publish(msg)
 
     def publish_imu(self, sample: ImuSample) -> None:
+        if not self.context.ok():
+            return
         msg = Imu()
         msg.header.stamp = Time(nanoseconds=sample.stamp_ns).to_msg()
         msg.header.frame_id = topics.IMU_FRAME

@@ -193,8 +193,10 @@ class EmulatedArduino:
         self._next_status_us = 0
         self.decoder = p.StreamDecoder()
 
-    def _micros(self) -> int:
-        return (self.micros_start + int((time.monotonic() - self._boot_time) * 1e6)) & 0xFFFFFFFF
+    def _micros(self, at: float | None = None) -> int:
+        """The firmware's micros() now (or at time.monotonic() ``at``)."""
+        at = time.monotonic() if at is None else at
+        return (self.micros_start + int((at - self._boot_time) * 1e6)) & 0xFFFFFFFF
 
     def _send(self, frame: p.Frame) -> None:
         wire = p.encode(frame, self._sequence)
@@ -247,20 +249,21 @@ class EmulatedArduino:
         elif errors > errors_before[1]:
             self._send(p.Fault(p.FAULT_RX_FRAME, (errors - crc) & 0xFFFF))
 
-    def _sensor_cycle(self, late_us: int, elapsed: float) -> None:
-        """One firmware cycle; the plant has run ``elapsed`` seconds since the previous one."""
-        now_us = self._micros()
+    def _sensor_cycle(self, scheduled: float, late_us: int) -> None:
+        """The firmware cycle due at ``scheduled`` (time.monotonic()), run ``late_us`` late."""
         if late_us > SENSOR_PERIOD_US:
             self._counters["loop_overruns"] += 1
             self._send(p.Fault(p.FAULT_LOOP_OVERRUN, min(late_us, 0xFFFF)))
-        if not self._timed_out and (now_us - self._last_command_us) & 0xFFFFFFFF > self._command_timeout_ms * 1000:
+        since_command_us = (self._micros() - self._last_command_us) & 0xFFFFFFFF  # the watchdog runs on real time
+        if not self._timed_out and since_command_us > self._command_timeout_ms * 1000:
             self._timed_out = True
             self._valve_mv = [NEUTRAL_MV, NEUTRAL_MV]
             self._counters["command_timeouts"] += 1
             self._fault_flags |= 1 << (p.FAULT_COMMAND_TIMEOUT - 1)
-            self._send(p.Fault(p.FAULT_COMMAND_TIMEOUT, min((now_us - self._last_command_us) // 1000, 0xFFFF)))
+            self._send(p.Fault(p.FAULT_COMMAND_TIMEOUT, min(since_command_us // 1000, 0xFFFF)))
+        now_us = self._micros(scheduled)
         valves = np.array([self._valve_mv], dtype=float) / 1000
-        x_raw, y_raw, pressure, gyro, accel = self.rig.cycle(valves, elapsed)
+        x_raw, y_raw, pressure, gyro, accel = self.rig.cycle(valves, SENSOR_PERIOD_US * 1e-6)
         flags = p.FLAG_IMU_VALID | (p.FLAG_COMMAND_TIMEOUT if self._timed_out else 0)
         if pressure >= self._touch_threshold:
             flags |= p.FLAG_TOUCHING
@@ -305,7 +308,7 @@ class EmulatedArduino:
 
     def _run(self) -> None:
         period = SENSOR_PERIOD_US * 1e-6
-        next_cycle = last_cycle = time.monotonic()
+        next_cycle = time.monotonic()
         while not self._stop.is_set():
             self._poll_port(max(0.0, next_cycle - time.monotonic()))
             now = time.monotonic()
@@ -315,7 +318,7 @@ class EmulatedArduino:
                 unplugged_for, self._vanish_for = self._vanish_for, 0.0
             if unplugged_for:
                 self._unplug(unplugged_for)
-                next_cycle = last_cycle = time.monotonic()
+                next_cycle = time.monotonic()
                 continue
             with self._lock:
                 if self._garbage:
@@ -328,13 +331,13 @@ class EmulatedArduino:
                     if self._hello_due:
                         self._hello_due = False
                         self._send(self._hello())
-                    # The plant keeps up with real time (a late cycle finds it further on, as on the
-                    # rig) up to two periods: a longer stall pauses it, or the catching up would
-                    # make the next cycle late too.
-                    self._sensor_cycle(int((now - next_cycle) * 1e6), min(max(now - last_cycle, period), 2 * period))
-                    last_cycle = now
-            # Like the firmware: after an overrun the schedule restarts instead of catching up.
-            next_cycle = next_cycle + period if now - next_cycle <= period else now + period
+                    self._sensor_cycle(next_cycle, int((now - next_cycle) * 1e6))
+            # Unlike the firmware, a late emulator catches up: every cycle moves the plant by one
+            # period and is stamped with its scheduled time, so samples stay true to the plant and
+            # only their delivery is late (as with USB latency). After a long stall it starts afresh.
+            next_cycle += period
+            if now - next_cycle > 0.1:
+                next_cycle = now
 
     def _poll_port(self, timeout: float) -> None:
         events = dict(self._poll.poll(timeout * 1000)).get(self._master, 0)

@@ -66,6 +66,8 @@ def declare_dataclass_parameters(
         raise ValueError(f"no default for {', '.join(missing)} in the installed YAML")
     for name, f in parameter_of.items():
         default = defaults[f.name]
+        if f.type == "float" and type(default) is int:  # "0" in the YAML for a real-valued field
+            default = float(default)
         kind = _TYPES.get(type(default))
         if kind is None:
             raise ValueError(f"{name}: unsupported default {default!r} in the installed YAML")

@@ -131,8 +131,6 @@ class PlantParams:
             converted[name] = value if isinstance(value, np.ndarray) else float(value)
         return cls(**converted)
 
-    # Derived quantities -----------------------------------------------------------
-
     # Derived quantities (cached: the batch simulator evaluates them every step) -------
 
     @cached_property

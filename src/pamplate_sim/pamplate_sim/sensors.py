@@ -29,8 +29,8 @@ STANDARD_GRAVITY = 9.80665
 class TouchscreenConfig:
     """The resistive 4-wire screen read by a 10-bit ADC, X first, then Y."""
 
-    rate: float = field(metadata=doc("Hz", "touchscreen read cycles per second"))
-    x_to_y_delay: float = field(metadata=doc("s", "time from the X sample to the Y sample"))
+    rate: float = field(metadata=doc("Hz", "touchscreen read cycles per second", read_only=True))
+    x_to_y_delay: float = field(metadata=doc("s", "time from the X sample to the Y sample", read_only=True))
     adc_max_counts: int = field(metadata=doc("counts", "full-scale ADC reading (10 bit)"))
     x_offset_counts: float = field(metadata=doc("counts", "X reading error at the plate centre"))
     y_offset_counts: float = field(metadata=doc("counts", "Y reading error at the plate centre"))
@@ -61,7 +61,7 @@ class TouchscreenConfig:
 class ImuConfig:
     """MPU6050: gyro +-250 deg/s, accelerometer +-2 g, digital low-pass ~42 Hz."""
 
-    rate: float = field(metadata=doc("Hz", "IMU samples per second"))
+    rate: float = field(metadata=doc("Hz", "IMU samples per second", read_only=True))
     gyro_lsb_per_dps: float = field(metadata=doc("LSB/(deg/s)", "gyro scale (+-250 deg/s range)"))
     accel_lsb_per_g: float = field(metadata=doc("LSB/g", "accelerometer scale (+-2 g range)"))
     lowpass_cutoff: float = field(metadata=doc("Hz", "first-order low-pass (the DLPF) cut-off"))

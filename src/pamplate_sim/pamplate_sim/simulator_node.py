@@ -2,10 +2,11 @@
 
 Wiring only; the rig (plant, sensors, command hold) is :mod:`pamplate_sim.rig`.
 Real time (``real_time_factor: 1.0``): a 1 ms wall timer advances the plant to the
-elapsed wall time and publishes the samples that fell due, stamped with wall time.
+elapsed wall time and publishes the samples that fell due (so at most ~1 ms after
+their instant), stamped with wall time.
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
-as possible: each timer call advances to the next sample instant and publishes
-``/clock`` there (X and IMU at k/200 s, Y 1 ms later).
+as possible: ``main`` alternates one step to the next sample instant (publishing
+``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
 
-#: Wall period of the real-time timer [s]: the latency between a sample's instant and its message.
+#: Wall period of the real-time timer [s]: bounds the delay from a sample's instant to its message.
 POLL_PERIOD = 1e-3
 
 
@@ -73,12 +74,12 @@ class SimulatorNode(Node):
         self.create_service(topics.SIM_RESET[1], topics.SIM_RESET[0], self._on_reset)
 
         self._wall_start = time.monotonic()
-        self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: sim t=0 at this wall time
+        self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: simulated t = 0 now
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
-        fast = self.config.real_time_factor == 0.0
-        self.create_timer(0.0 if fast else POLL_PERIOD, self._on_fast_timer if fast else self._on_timer)
+        if not self.runs_flat_out:
+            self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
             f"simulating at real_time_factor {self.config.real_time_factor}"
             + (", publishing /clock" if self.clock_pub else "")
@@ -96,7 +97,13 @@ class SimulatorNode(Node):
     def _on_timer(self) -> None:
         self._advance(self._wall_target())
 
-    def _on_fast_timer(self) -> None:
+    @property
+    def runs_flat_out(self) -> bool:
+        """As fast as possible: ``main`` calls :meth:`step` between executor polls."""
+        return self.config.real_time_factor == 0.0
+
+    def step(self) -> None:
+        """Advance to the next sample instant (fast mode)."""
         self._advance(self.rig.next_sample_time())
 
     def _advance(self, t: float) -> None:
@@ -223,7 +230,14 @@ def main(args=None) -> None:
         rclpy.try_shutdown()
         sys.exit(1)
     try:
-        rclpy.spin(node)
+        if node.runs_flat_out:
+            executor = rclpy.get_global_executor()
+            executor.add_node(node)
+            while rclpy.ok():
+                node.step()
+                executor.spin_once(timeout_sec=0.0)  # commands and services between two samples
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

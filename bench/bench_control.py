@@ -1,0 +1,209 @@
+#!/usr/bin/env python3
+"""Benchmark of the LQR controller with its Kalman estimator: accuracy and real-time timing.
+
+Accuracy: the closed loop against the nonlinear batch simulator with the sensor models
+(noise, quantization, IMU low-pass and bias, X/Y 1 ms apart) and the estimator in the
+loop, without and with transport delays. Timing: the controller node as a real process
+next to the simulator node (real time), as its own /diagnostics report them (callback
+compute time and the achieved timer period over its last 2000 periods), cross-checked
+with the stamps of the valve commands it publishes.
+
+Run:  source scripts/env.sh && python bench/bench_control.py [--seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from pamplate_control.closed_loop import run_rig  # noqa: E402
+from pamplate_control.config import load_controller_config  # noqa: E402
+from pamplate_control.trajectories import Circle, Figure8  # noqa: E402
+from pamplate_sim.plant import load_plant_params  # noqa: E402
+from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
+
+CONFIG = ROOT / "config"
+DELAYS = {"no transport delay": (0.0, 0.0), "4 ms sensor + 2 ms command delay": (0.004, 0.002)}
+
+
+def tracking_error(run):
+    return np.hypot(*(run.states[:, 0, [0, 2]] - run.references[:, 0]).T)
+
+
+def voltage_stats(run, mask):
+    off = run.voltages[mask, 0] - 5.0
+    return np.abs(off).max(), np.sqrt(np.mean(off**2))
+
+
+def accuracy(seed: int) -> list[tuple[str, str, dict]]:
+    params = load_plant_params(CONFIG / "plant.yaml")
+    touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
+    config = load_controller_config(CONFIG / "controller.yaml")
+    rows = []
+    for label, (sensor_delay, command_delay) in DELAYS.items():
+        kw = dict(seed=seed, sensor_delay=sensor_delay, command_delay=command_delay)
+        x0 = np.zeros(10)
+        x0[0] = 0.1
+        run = run_rig(params, config, touch, imu, x0, 5.0, **kw)
+        e = tracking_error(run)
+        outside = np.nonzero(e > 0.005)[0]
+        settling = run.t[outside[-1]] if len(outside) else 0.0
+        late = run.t >= 4.0
+        peak, rms = voltage_stats(run, slice(None))
+        rows.append(
+            (
+                "settle from 10 cm",
+                label,
+                {
+                    "settling to 5 mm [s]": settling,
+                    "overshoot [mm]": max(0.0, -run.states[:, 0, 0].min()) * 1e3,
+                    "steady-state error [mm]": np.mean(e[late]) * 1e3,
+                    "peak abs(u - 5 V) [V]": peak,
+                    "RMS (u - 5 V) [V]": rms,
+                    "left plate": bool(run.left_plate[0]),
+                    "ControlLoop.step median [ms] (no ROS)": float(np.median(run.compute_time)) * 1e3,
+                    "ControlLoop.step p99 [ms] (no ROS)": float(np.percentile(run.compute_time, 99)) * 1e3,
+                },
+            )
+        )
+        for name, trajectory in (
+            ("circle r=0.1 m, 10 s", Circle(0.0, 0.0, 0.1, 10.0)),
+            ("figure-8 0.1x0.08 m, 10 s", Figure8(0.0, 0.0, 0.1, 0.08, 10.0)),
+        ):
+            start = trajectory.sample(0.0)
+            x0 = np.zeros(10)
+            x0[[0, 2]], x0[[1, 3]] = start[0], start[1]
+            run = run_rig(params, config, touch, imu, x0, 20.0, trajectory, **kw)
+            after = run.t >= 10.0
+            e = tracking_error(run)[after]
+            peak, rms = voltage_stats(run, after)
+            rows.append(
+                (
+                    name,
+                    label,
+                    {
+                        "RMS error [mm]": np.sqrt(np.mean(e**2)) * 1e3,
+                        "max error [mm]": e.max() * 1e3,
+                        "peak abs(u - 5 V) [V]": peak,
+                        "RMS (u - 5 V) [V]": rms,
+                        "left plate": bool(run.left_plate[0]),
+                    },
+                )
+            )
+    return rows
+
+
+def node_timing(seconds: float, domain: int) -> dict:
+    """Start simulator and controller (real time), collect the controller's own timing report."""
+    import pamplate_topics as topics
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from ros_processes import isolated_env, start
+
+    env = isolated_env(domain)
+    processes = [start("pamplate_sim", "simulator", env=env), start("pamplate_control", "controller", env=env)]
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("bench_control_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    report, stamps = {}, []
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name == "controller: control loop":
+                report.update({kv.key: kv.value for kv in status.values}, message=status.message)
+
+    node.create_subscription(topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, on_diagnostics, topics.DIAGNOSTICS.qos)
+    node.create_subscription(
+        topics.VALVE_COMMAND.type,
+        topics.VALVE_COMMAND.name,
+        lambda m: stamps.append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
+        topics.VALVE_COMMAND.qos,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not stamps and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        stamps.clear()
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        for p in processes:
+            os.killpg(p.pid, signal.SIGINT)
+        for p in processes:
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    periods = np.diff(np.array(stamps)) if len(stamps) > 2 else np.array([np.nan])
+    return {
+        "compute median [ms]": float(report.get("compute_median [ms]", "nan")),
+        "compute p99 [ms]": float(report.get("compute_p99 [ms]", "nan")),
+        "period median [ms]": float(report.get("period_median [ms]", "nan")),
+        "period p99 [ms]": float(report.get("period_p99 [ms]", "nan")),
+        "stamp period median [ms]": float(np.median(periods) * 1e3),
+        "stamp period p99 [ms]": float(np.percentile(periods, 99) * 1e3),
+        "commands seen": len(stamps),
+        "controller mode at the end": report.get("message", "no report"),
+        "load average (1 min)": os.getloadavg()[0],
+    }
+
+
+def verdict(ok: bool) -> str:
+    return "met" if ok else "MISSED"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="duration of the ROS timing run [s]")
+    parser.add_argument("--seed", type=int, default=1, help="sensor-noise seed of the batch runs")
+    parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "37")))
+    parser.add_argument("--skip-ros", action="store_true", help="accuracy only (no node timing)")
+    args = parser.parse_args()
+
+    rows = accuracy(args.seed)
+    print("## Closed loop, nonlinear plant + sensor models + Kalman estimator (batch)\n")
+    for scenario, label, values in rows:
+        print(f"### {scenario} ({label})")
+        print("| metric | value |\n| --- | --- |")
+        for k, v in values.items():
+            print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+        print()
+    settle = [v["settling to 5 mm [s]"] for s, _, v in rows if s.startswith("settle")]
+    circle = [v["RMS error [mm]"] for s, _, v in rows if s.startswith("circle")]
+    timing = None if args.skip_ros else node_timing(args.seconds, args.domain)
+    if timing:
+        print(f"## Controller node timing (simulator + controller as processes, {args.seconds:g} s, 200 Hz)\n")
+        print("| metric | value |\n| --- | --- |")
+        for k, v in timing.items():
+            print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+        print()
+    print("## Targets\n")
+    print("| target | measured | verdict |\n| --- | --- | --- |")
+    worst_settle, worst_circle = max(settle), max(circle)
+    print(f"| settling <= 2.0 s from 10 cm | {worst_settle:.2f} s (worst) | {verdict(worst_settle <= 2.0)} |")
+    print(f"| circle RMS <= 5 mm | {worst_circle:.2f} mm (worst) | {verdict(worst_circle <= 5.0)} |")
+    if timing:
+        compute, period = timing["compute p99 [ms]"], timing["period p99 [ms]"]
+        print(f"| callback p99 < 1 ms | {compute:.3f} ms | {verdict(compute < 1.0)} |")
+        print(f"| period p99 within 0.5 ms of 5 ms | {period:.3f} ms | {verdict(abs(period - 5.0) <= 0.5)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""The controller node's parameters: run-time changes validated by designing first; bad start-up values."""
+
+import subprocess
+
+import numpy as np
+import pytest
+import rclpy
+from pamplate_control.controller_node import ControllerNode
+from rclpy.parameter import Parameter
+from ros_processes import executable, isolated_env
+
+
+@pytest.fixture
+def node(ros_domain):
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    controller = ControllerNode(context=context)
+    try:
+        yield controller
+    finally:
+        controller.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.parametrize(
+    "parameter, reason",
+    [
+        (Parameter("bryson.voltage", value=-1.0), "bryson.voltage must be a positive"),
+        (Parameter("lqr.r", value=[-1.0, 1.0]), "R must be positive definite"),
+        (Parameter("lqr.q", value=[1.0] * 9), "lqr.q needs 10 diagonal or 100"),
+        (Parameter("rate", value=0.0), "rate must be a positive"),
+        (Parameter("estimator.gyro_rate", value=0.0), "estimator.gyro_rate must be positive"),
+    ],
+)
+def test_bad_change_is_refused_with_the_reason_and_the_gains_stay(node, parameter, reason):
+    gain = node.loop.design.gain.copy()
+    (result,) = node.set_parameters([parameter])
+    assert not result.successful
+    assert reason in result.reason
+    np.testing.assert_array_equal(node.loop.design.gain, gain)
+
+
+def test_accepted_change_recomputes_the_gains(node):
+    gain = node.loop.design.gain.copy()
+    (result,) = node.set_parameters([Parameter("bryson.position", value=0.02)])
+    assert result.successful, result.reason
+    assert np.abs(node.loop.design.gain[0, 0]) > 1.2 * np.abs(gain[0, 0])  # tighter position weight
+    (result,) = node.set_parameters([Parameter("lqr.r", value=[100.0, 100.0])])
+    assert result.successful, result.reason
+    assert np.abs(node.loop.design.gain).max() < np.abs(gain).max()
+
+
+def test_rate_change_redesigns_for_the_new_period(node):
+    (result,) = node.set_parameters([Parameter("rate", value=100.0)])
+    assert result.successful, result.reason
+    assert node.loop.design.period == pytest.approx(0.01)
+    assert node._timer.timer_period_ns == 10_000_000  # the timer follows the new rate
+
+
+def test_bad_start_up_value_stops_the_node_naming_it(ros_domain):
+    result = subprocess.run(
+        [str(executable("pamplate_control", "controller")), "--ros-args", "-p", "failsafe.imu_timeout:=-0.1"],
+        capture_output=True,
+        text=True,
+        env=isolated_env(ros_domain),
+        timeout=60,
+    )
+    assert result.returncode != 0
+    assert "failsafe.imu_timeout" in result.stderr + result.stdout
