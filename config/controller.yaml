@@ -32,8 +32,8 @@ controller:
       initial_pressure_difference: 1.0e+5  # [Pa]
       imu_delay: 0.0038          # [s] MPU6050 DLPF at 42 Hz: 1/(2 pi 42 Hz)
     failsafe:
-      touchscreen_timeout: 0.05  # [s] 10 touchscreen cycles
-      imu_timeout: 0.05          # [s] 10 IMU samples
+      touchscreen_timeout: 0.1   # [s] 20 touchscreen cycles; the estimate coasts through shorter gaps
+      imu_timeout: 0.1           # [s] 20 IMU samples
       warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
       reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives
       position_jump: 0.02        # [m] a touchscreen jump this large restarts the estimator

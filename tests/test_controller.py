@@ -8,7 +8,7 @@ from pamplate_control.config import ControllerConfig, build_loop, load_controlle
 from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
 
-from pamplate_control import failsafe
+from pamplate_control import control_loop, failsafe
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 CONFIG_DEFAULT = load_controller_config(CONFIG / "controller.yaml")
@@ -102,6 +102,29 @@ def test_fault_gives_neutral_valves_and_the_reason_then_resumes(break_it, fault,
     rig.__dict__.update({k: healthy[k] for k in ("touch_on", "imu_on", "touching", "touch_value", "gyro_value")})
     resumed = rig.run(0.3)
     assert resumed[-1].mode == failsafe.MODE_ACTIVE and resumed[-1].faults == 0
+
+
+def test_a_short_sensor_outage_is_coasted_through_without_a_restart():
+    """Neutral valves during the gap, then straight back to active: no warm-up, same estimate."""
+    rig = active_rig()
+    rig.touch_on = rig.imu_on = False
+    gap = rig.run(CONFIG_DEFAULT.failsafe.touchscreen_timeout + 0.1)
+    assert gap[-1].mode == failsafe.MODE_FAILSAFE
+    np.testing.assert_array_equal(gap[-1].voltage, NEUTRAL)
+    rig.touch_on = rig.imu_on = True
+    back = rig.run(PERIOD)[-1]
+    assert back.mode == failsafe.MODE_ACTIVE, back.message
+    assert back.estimate[0] == pytest.approx(rig.x, abs=0.01)
+
+
+def test_a_long_sensor_outage_restarts_the_estimator():
+    rig = active_rig()
+    rig.touch_on = rig.imu_on = False
+    rig.run(control_loop.MAX_COAST + 0.2)
+    rig.touch_on = rig.imu_on = True
+    back = rig.run(PERIOD)[-1]
+    assert back.mode == failsafe.MODE_WAITING and back.message == "estimator settling"
+    np.testing.assert_array_equal(back.voltage, NEUTRAL)
 
 
 def test_non_finite_reference_is_a_fault():

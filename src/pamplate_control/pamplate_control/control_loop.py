@@ -27,6 +27,12 @@ from pamplate_control.lqr import LqrDesign
 #: configured distance) is a jump, not noise.
 JUMP_SIGMAS = 10.0
 
+#: Faults after which the estimate means nothing any more: the estimator restarts. A stale
+#: sensor alone does not: the model carries the estimate through the gap.
+RESTART_FAULTS = failsafe.FAULT_BALL_LIFTED | failsafe.FAULT_NON_FINITE
+#: [s] longest sensor outage the estimate is carried through before it restarts.
+MAX_COAST = 0.5
+
 
 @dataclass
 class Command:
@@ -68,6 +74,7 @@ class ControlLoop:
         self._running_since: float | None = None  # estimator start time; None while reset
         self._restart_reason = "estimator settling"
         self._last_step: float | None = None
+        self._outage_since: float | None = None  # start of the current fault, None while healthy
 
     # Samples ------------------------------------------------------------------------
 
@@ -110,7 +117,13 @@ class ControlLoop:
             bool(np.all(np.isfinite(derivatives))),
         )
         if faults:
-            return self._neutral(now, faults, reasons)
+            if self._outage_since is None:
+                self._outage_since = now
+            coasting = now - self._outage_since <= MAX_COAST
+            if self._running_since is None or faults & RESTART_FAULTS or not coasting:
+                return self._neutral(now, faults, reasons)
+            return self._hold_neutral(dt, faults, reasons)
+        self._outage_since = None
         if self._running_since is None:
             self._running_since, self._restart_reason = now, "estimator settling"
         else:
@@ -183,6 +196,13 @@ class ControlLoop:
         x_ref = np.zeros(self.estimator.x.size)
         x_ref[list(POSITION_STATES)] = derivatives[0]
         return x_ref, np.zeros(2)
+
+    def _hold_neutral(self, dt: float, faults: int, reasons: list[str]) -> Command:
+        """Valves neutral through a sensor outage; the estimator keeps predicting from the
+        commands applied, so the loop resumes without a restart when fresh data returns."""
+        self.estimator.predict(dt, self._applied)
+        self._applied = np.zeros(2)
+        return self._command(self._applied, failsafe.MODE_FAILSAFE, faults, "; ".join(reasons), None)
 
     def _neutral(self, now: float, faults: int, reasons: list[str]) -> Command:
         """Valves neutral, estimator reset; it restarts (with a warm-up) once the faults clear."""
