@@ -20,9 +20,9 @@ LAUNCH_FILE = Path(__file__).resolve().parents[1] / "src/pamplate_bringup/launch
 
 def test_sim_graph_order_and_files(tmp_path):
     nodes = graph.nodes("sim", record=Path("/tmp/x/bag"))
-    assert [n.name for n in nodes] == ["recorder", "simulator", "reference", "controller"]
+    assert [n.name for n in nodes] == ["recorder", "reference", "controller", "simulator"]
     assert [n.name for n in graph.stop_order(nodes)] == ["controller", "reference", "recorder", "simulator"]
-    sim = nodes[1]
+    sim = nodes[-1]
     assert (sim.package, sim.executable) == ("pamplate_sim", "simulator")
     assert sim.ros_arguments(CONFIG, tmp_path) == ["--ros-args", "--params-file", str(CONFIG / "plant.yaml"),
                                                    "--params-file", str(CONFIG / "simulator.yaml")]
@@ -33,9 +33,9 @@ def test_sim_graph_order_and_files(tmp_path):
 
 def test_hardware_graph_stops_the_driver_last(tmp_path):
     nodes = graph.nodes("hardware", port="/dev/ttyACM0")
-    assert [n.name for n in nodes] == ["driver", "reference", "controller"]
+    assert [n.name for n in nodes] == ["reference", "controller", "driver"]
     assert graph.stop_order(nodes)[-1].name == "driver"
-    driver = yaml.safe_load(nodes[0].overrides_yaml())["driver"]["ros__parameters"]
+    driver = yaml.safe_load(nodes[-1].overrides_yaml())["driver"]["ros__parameters"]
     assert driver == {"serial": {"port": "/dev/ttyACM0"}}
 
 

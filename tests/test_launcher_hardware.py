@@ -39,7 +39,7 @@ def test_hardware_graph_through_the_emulated_arduino(ros_node, tmp_path):
         emulator.wait(timeout=10)
     text = log.read_text()
     assert code == 0, text[-5000:]
-    assert re.findall(r"\[launch\] started (\w+)", text) == ["recorder", "driver", "reference", "controller"]
+    assert re.findall(r"\[launch\] started (\w+)", text) == ["recorder", "reference", "controller", "driver"]
     assert re.findall(r"\[launch\] stopped (\w+): exit code 0", text) == ["controller", "reference", "recorder",
                                                                          "driver"]
     assert f"opening {link} at" in (run / "logs" / "driver.log").read_text()

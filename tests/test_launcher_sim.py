@@ -61,12 +61,19 @@ def _rate(node_yaml: str, node: str, *keys: str) -> float:
 
 
 class LiveRecorder:
-    """The test's own subscriptions to the same topics: the run's data as it happened."""
+    """The test's own subscriptions to the topics the compared metrics use, as they happened.
+
+    Only those: every extra Python subscriber costs CPU the real-time loop needs on a
+    2-core machine.
+    """
+
+    TOPICS = (pamplate_topics.STATE_TRUE, pamplate_topics.REFERENCE, pamplate_topics.VALVE_COMMAND,
+              pamplate_topics.EXPERIMENT_EVENT)
 
     def __init__(self, node):
         self.builder = ExperimentBuilder()
         self.clock = node.get_clock()
-        for topic in pamplate_topics.ALL:
+        for topic in self.TOPICS:
             node.create_subscription(topic.type, topic.name, self._callback(node.resolve_topic_name(topic.name)),
                                      topic.qos)
 

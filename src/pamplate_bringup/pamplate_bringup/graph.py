@@ -75,7 +75,10 @@ class NodeSpec:
 
 def nodes(mode: str = "sim", *, record: Path | None = None, experiment_config: Path | None = None,
           port: str | None = None, parameters: Mapping[str, Mapping[str, object]] | None = None) -> list[NodeSpec]:
-    """The graph in start order: recorder first (nothing is missed), the controller last.
+    """The graph in start order: recorder first (nothing is missed), the plant last.
+
+    The controller is up and waiting (valves neutral) before the first sample arrives,
+    so its start-up work (imports, gain design) never runs while a ball is balanced.
 
     ``parameters`` maps a node name to parameter overrides for it.
     """
@@ -93,12 +96,12 @@ def nodes(mode: str = "sim", *, record: Path | None = None, experiment_config: P
             recorder["experiment_config"] = str(experiment_config)
         overrides["recorder"] = {**recorder, **overrides.get("recorder", {})}
         graph.append(NodeSpec("pamplate_bringup", "recorder", "recorder", None, stop_rank=2))
+    graph.append(NodeSpec("pamplate_control", "reference", "reference", "reference.yaml", stop_rank=1))
+    graph.append(NodeSpec("pamplate_control", "controller", "controller", "controller.yaml", stop_rank=0))
     if mode == "sim":
         graph.append(NodeSpec("pamplate_sim", "simulator", "simulator", "simulator.yaml", stop_rank=3))
     else:
         graph.append(NodeSpec("pamplate_driver", "driver", "driver", "driver.yaml", stop_rank=3))
-    graph.append(NodeSpec("pamplate_control", "reference", "reference", "reference.yaml", stop_rank=1))
-    graph.append(NodeSpec("pamplate_control", "controller", "controller", "controller.yaml", stop_rank=0))
     names = {spec.name for spec in graph}
     unknown = sorted(set(overrides) - names)
     if unknown:

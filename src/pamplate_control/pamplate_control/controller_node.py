@@ -15,6 +15,7 @@ import numpy as np
 import pamplate_topics as topics
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_sim.node_runtime import init_with_python_signals
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -193,7 +194,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    init_with_python_signals(args)
     node = None
     try:
         node = ControllerNode()

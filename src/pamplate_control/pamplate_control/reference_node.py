@@ -12,6 +12,7 @@ import sys
 
 import pamplate_topics as topics
 import rclpy
+from pamplate_sim.node_runtime import init_with_python_signals
 from pamplate_sim.plant import linear_model
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -92,7 +93,7 @@ class ReferenceNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    init_with_python_signals(args)
     node = None
     try:
         node = ReferenceNode()

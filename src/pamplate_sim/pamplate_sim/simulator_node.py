@@ -11,7 +11,6 @@ as possible: ``main`` alternates one step to the next sample instant (publishing
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 
@@ -22,11 +21,11 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.node_runtime import init_with_python_signals
 from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -217,12 +216,7 @@ def _answer(response, error: str | None, done: str):
 
 
 def main(args=None) -> None:
-    # Python's own SIGINT/SIGTERM handling (KeyboardInterrupt between two bytecodes)
-    # instead of rclpy's, which shuts the context down in the middle of a 1 kHz
-    # timer callback and makes its publish() fail.
-    for number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(number, signal.default_int_handler)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    init_with_python_signals(args)
     try:
         node = SimulatorNode()
     except ValueError as error:
