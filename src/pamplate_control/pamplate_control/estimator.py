@@ -20,11 +20,12 @@ of ``control.dlqe`` (:meth:`KalmanEstimator.steady_state`, checked by the tests)
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import control
 import numpy as np
+from pamplate_sim.config import documented
 from pamplate_sim.plant import STATE_SIZE
 from scipy.linalg import expm
 
@@ -32,26 +33,22 @@ from scipy.linalg import expm
 TIME_QUANTUM = 1e-4
 
 
-def _doc(unit: str, description: str):
-    return field(metadata={"unit": unit, "description": description})
-
-
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Noise model of the filter (standard deviations and densities) and the IMU's lag."""
 
-    touch_position: float = _doc("m", "touchscreen position noise per sample (std)")
-    gyro_rate: float = _doc("rad/s", "gyro noise per sample (std), bias included")
-    accelerometer: float = _doc("m/s^2", "accelerometer noise per sample (std), vibration included")
-    ball_acceleration: float = _doc("m/s^2/sqrt(Hz)", "unmodelled ball acceleration (friction, bumps), density")
-    plate_angular_acceleration: float = _doc("rad/s^2/sqrt(Hz)", "unmodelled plate torque, density")
-    pressure_rate: float = _doc("Pa/s/sqrt(Hz)", "unmodelled valve and muscle dynamics, density")
-    initial_position: float = _doc("m", "std of the ball position when the filter (re)starts")
-    initial_velocity: float = _doc("m/s", "std of the ball velocity when the filter (re)starts")
-    initial_angle: float = _doc("rad", "std of the plate angle when the filter (re)starts")
-    initial_angular_rate: float = _doc("rad/s", "std of the plate rate when the filter (re)starts")
-    initial_pressure_difference: float = _doc("Pa", "std of the pressure difference when the filter (re)starts")
-    imu_delay: float = _doc("s", "delay of the IMU's low-pass filter, added to each IMU sample's age (1/(2 pi f_c))")
+    touch_position: float = documented("m", "touchscreen position noise per sample (std)")
+    gyro_rate: float = documented("rad/s", "gyro noise per sample (std), bias included")
+    accelerometer: float = documented("m/s^2", "accelerometer noise per sample (std), vibration included")
+    ball_acceleration: float = documented("m/s^2/sqrt(Hz)", "unmodelled ball acceleration (friction, bumps), density")
+    plate_angular_acceleration: float = documented("rad/s^2/sqrt(Hz)", "unmodelled plate torque, density")
+    pressure_rate: float = documented("Pa/s/sqrt(Hz)", "unmodelled valve and muscle dynamics, density")
+    initial_position: float = documented("m", "std of the ball position when the filter (re)starts")
+    initial_velocity: float = documented("m/s", "std of the ball velocity when the filter (re)starts")
+    initial_angle: float = documented("rad", "std of the plate angle when the filter (re)starts")
+    initial_angular_rate: float = documented("rad/s", "std of the plate rate when the filter (re)starts")
+    initial_pressure_difference: float = documented("Pa", "std of the pressure difference when the filter (re)starts")
+    imu_delay: float = documented("s", "IMU low-pass delay, added to each IMU sample's age, 1/(2 pi f_c)")
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

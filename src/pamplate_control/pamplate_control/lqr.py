@@ -7,30 +7,27 @@ running gains untouched and its message is the reason given to the user.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control
 import numpy as np
+from pamplate_sim.config import documented
 from pamplate_sim.plant import STATE_SIZE, PlantParams, linear_model
 from scipy.linalg import matrix_balance
 
 INPUT_SIZE = 2
 
 
-def _doc(unit: str, description: str):
-    return field(metadata={"unit": unit, "description": description})
-
-
 @dataclass(frozen=True)
 class BrysonLimits:
     """Largest acceptable deviation of each state and of the valve voltage (paper Eq. 24)."""
 
-    position: float = _doc("m", "largest ball position error (both axes); Q = 1/max^2")
-    velocity: float = _doc("m/s", "largest ball velocity error")
-    angle: float = _doc("rad", "largest plate angle")
-    angular_rate: float = _doc("rad/s", "largest plate angular rate")
-    pressure_difference: float = _doc("Pa", "largest muscle-pair pressure difference")
-    voltage: float = _doc("V", "largest valve voltage off neutral; R = 1/max^2")
+    position: float = documented("m", "largest ball position error (both axes); Q = 1/max^2")
+    velocity: float = documented("m/s", "largest ball velocity error")
+    angle: float = documented("rad", "largest plate angle")
+    angular_rate: float = documented("rad/s", "largest plate angular rate")
+    pressure_difference: float = documented("Pa", "largest muscle-pair pressure difference")
+    voltage: float = documented("V", "largest valve voltage off neutral; R = 1/max^2")
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

@@ -8,7 +8,7 @@ names the offending parameter ``<prefix>.<field>`` in every error.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import fields
+from dataclasses import field, fields
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,11 @@ import numpy as np
 def doc(unit: str, description: str, read_only: bool = False) -> dict[str, Any]:
     """Field metadata; ``read_only`` parameters cannot change once the node runs."""
     return {"unit": unit, "description": description, "read_only": read_only}
+
+
+def documented(unit: str, description: str):
+    """A dataclass field carrying its unit and description (for parameter descriptors)."""
+    return field(metadata=doc(unit, description))
 
 
 def qualified(prefix: str, name: str) -> str:
