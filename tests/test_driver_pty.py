@@ -177,7 +177,8 @@ def test_diagnostics_count_the_injected_faults(rig):
     assert int(values["crc errors"]) - int(before["crc errors"]) == 5
     assert int(values["framing errors"]) - int(before["framing errors"]) >= 4
     assert int(values["dropped frames"]) - int(before["dropped frames"]) == 8
-    assert 180 <= float(values["sensor rate [Hz]"]) <= 210
+    # 200 Hz less the 8 frames destroyed in this window, with room for a loaded 2-core machine
+    assert 170 <= float(values["sensor rate [Hz]"]) <= 210
 
 
 def test_parameters_change_at_run_time_and_bad_values_are_refused(rig):

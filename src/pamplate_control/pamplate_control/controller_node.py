@@ -15,7 +15,7 @@ import numpy as np
 import pamplate_topics as topics
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import init_with_python_signals
+from pamplate_sim.node_runtime import init_with_python_signals, spin
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -198,7 +198,7 @@ def main(args=None):
     node = None
     try:
         node = ControllerNode()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as error:

@@ -12,7 +12,7 @@ import sys
 
 import pamplate_topics as topics
 import rclpy
-from pamplate_sim.node_runtime import init_with_python_signals
+from pamplate_sim.node_runtime import init_with_python_signals, spin
 from pamplate_sim.plant import linear_model
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -97,7 +97,7 @@ def main(args=None):
     node = None
     try:
         node = ReferenceNode()
-        rclpy.spin(node)
+        spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as error:

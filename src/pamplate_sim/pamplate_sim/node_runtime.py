@@ -19,3 +19,19 @@ def init_with_python_signals(args=None) -> None:
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, signal.default_int_handler)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
+def spin(node) -> None:
+    """``rclpy.spin`` that wakes at least every 0.1 s.
+
+    With Python's signal handling a signal is acted on only when the executor's wait
+    returns; on simulated time with no ``/clock`` arriving (the simulator already
+    stopped) no timer would ever end that wait.
+    """
+    executor = rclpy.get_global_executor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
