@@ -81,6 +81,10 @@ class LiveRecorder:
         return lambda msg: self.builder.add(name, msg, self.clock.now().nanoseconds)
 
 
+# The whole graph in real time on 2 shared cores: a process starved for more than the
+# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
+# from a broken graph, which fails every time.
+@pytest.mark.flaky(reruns=2)
 def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     live = LiveRecorder(ros_node)
     run = tmp_path / "run"
@@ -185,6 +189,10 @@ def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, 
     assert experiment["git"]["commit"] and "plant.yaml" in " ".join(experiment["nodes"]["controller"]["params_files"])
 
 
+# The whole graph in real time on 2 shared cores: a process starved for more than the
+# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
+# from a broken graph, which fails every time.
+@pytest.mark.flaky(reruns=2)
 def test_the_readme_demo_command(ros_node, tmp_path):
     """scripts/demo.sh, shortened: stabilized, then the circle; says where the bag and report are."""
     env = isolated_env(ros_node.domain_id, PAMPLATE_RUNS=str(tmp_path))

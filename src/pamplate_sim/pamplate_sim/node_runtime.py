@@ -1,37 +1,46 @@
-"""Start-up shared by the pamplate nodes (rclpy wiring only)."""
+"""Start-up and spinning shared by the pamplate nodes (rclpy wiring only)."""
 
 import signal
+import threading
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 
+_stop = threading.Event()
+
 
 def init_with_python_signals(args=None) -> None:
-    """``rclpy.init`` with Python's own SIGINT/SIGTERM handling.
+    """``rclpy.init`` with SIGINT/SIGTERM only recorded, acted on by :func:`spin`.
 
-    rclpy's handler shuts the context down in the middle of whatever callback is
-    running, so a ``take`` or ``publish`` raises RuntimeError and Ctrl-C exits 1 without
-    the node's clean-up. Python's handler raises KeyboardInterrupt between two
-    bytecodes instead, which ``main`` catches while the context is still valid (so a
-    node can still publish its safe state). The nodes' timers wake the executor often
-    enough for the signal to be seen at once.
+    rclpy's handler shuts the context down in the middle of whatever callback runs, and
+    an exception raised inside rclpy's C++ ``take`` comes out as a RuntimeError; either
+    way Ctrl-C exited 1 without the node's clean-up. Here a signal only sets a flag:
+    the spin loop ends between two callbacks, the context still valid, so ``main`` can
+    publish its safe state and exit 0.
     """
     for number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(number, signal.default_int_handler)
+        signal.signal(number, lambda *_: _stop.set())
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
 
-def spin(node) -> None:
-    """``rclpy.spin`` that wakes at least every 0.1 s.
+def stop_requested() -> bool:
+    return _stop.is_set()
 
-    With Python's signal handling a signal is acted on only when the executor's wait
-    returns; on simulated time with no ``/clock`` arriving (the simulator already
-    stopped) no timer would ever end that wait.
+
+def spin(node, step=None) -> None:
+    """Spin ``node`` until a signal (or shutdown); ``step()``, if given, runs between polls.
+
+    The wait is bounded (0.1 s) so that a signal is seen even when nothing wakes the
+    executor, e.g. on simulated time once ``/clock`` has stopped.
     """
     executor = rclpy.get_global_executor()
     executor.add_node(node)
     try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        while rclpy.ok() and not _stop.is_set():
+            if step is None:
+                executor.spin_once(timeout_sec=0.1)
+            else:
+                step()
+                executor.spin_once(timeout_sec=0.0)
     finally:
         executor.remove_node(node)

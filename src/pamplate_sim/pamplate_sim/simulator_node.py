@@ -25,7 +25,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
-from pamplate_sim.node_runtime import init_with_python_signals
+from pamplate_sim.node_runtime import init_with_python_signals, spin
 from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -224,14 +224,8 @@ def main(args=None) -> None:
         rclpy.try_shutdown()
         sys.exit(1)
     try:
-        if node.runs_flat_out:
-            executor = rclpy.get_global_executor()
-            executor.add_node(node)
-            while rclpy.ok():
-                node.step()
-                executor.spin_once(timeout_sec=0.0)  # commands and services between two samples
-        else:
-            rclpy.spin(node)
+        # As fast as possible: one sample instant, then commands and services, in turn.
+        spin(node, node.step if node.runs_flat_out else None)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
