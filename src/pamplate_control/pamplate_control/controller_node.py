@@ -8,18 +8,15 @@ by designing the new controller first, and refused with the reason if that fails
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
 import pamplate_topics as topics
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import init_with_python_signals, spin
+from pamplate_sim.node_runtime import run
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from pamplate_control.config import WEIGHTS, ControllerConfig, build_loop, describe, design
@@ -194,19 +191,4 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    init_with_python_signals(args)
-    node = None
-    try:
-        node = ControllerNode()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print(f"controller: bad parameter: {error}", file=sys.stderr)
-        sys.exit(2)
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.publish_neutral()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run("controller", ControllerNode, args, before_destroy=ControllerNode.publish_neutral)

@@ -8,15 +8,11 @@ leaves the plate or needs more than the valves can give is refused with the reas
 
 from __future__ import annotations
 
-import sys
-
 import pamplate_topics as topics
-import rclpy
-from pamplate_sim.node_runtime import init_with_python_signals, spin
+from pamplate_sim.node_runtime import run
 from pamplate_sim.plant import linear_model
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from pamplate_control import reference_config
@@ -93,17 +89,4 @@ class ReferenceNode(Node):
 
 
 def main(args=None):
-    init_with_python_signals(args)
-    node = None
-    try:
-        node = ReferenceNode()
-        spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:
-        print(f"reference: bad parameter: {error}", file=sys.stderr)
-        sys.exit(2)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run("reference", ReferenceNode, args)

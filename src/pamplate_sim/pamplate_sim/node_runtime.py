@@ -1,9 +1,11 @@
 """Start-up and spinning shared by the pamplate nodes (rclpy wiring only)."""
 
 import signal
+import sys
 import threading
 
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 _stop = threading.Event()
@@ -44,3 +46,27 @@ def spin(node, step=None) -> None:
                 executor.spin_once(timeout_sec=0.0)
     finally:
         executor.remove_node(node)
+
+
+def run(name: str, make_node, args=None, before_destroy=None) -> None:
+    """The ``main`` of a node: init, build, spin until a signal, clean up.
+
+    A ValueError while building is a bad parameter: said with the node's name, exit 2.
+    ``before_destroy(node)`` runs while the context is still valid (a safe state).
+    """
+    init_with_python_signals(args)
+    node = None
+    try:
+        node = make_node()
+        spin(node)
+    except ExternalShutdownException:
+        pass
+    except ValueError as error:
+        print(f"{name}: bad parameter: {error}", file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if node is not None:
+            if before_destroy is not None and rclpy.ok():
+                before_destroy(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
