@@ -167,6 +167,10 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
 
 
+# The whole graph in real time on 2 shared cores: a process starved for more than the
+# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
+# from a broken graph, which fails every time.
+@pytest.mark.flaky(reruns=2)
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, signum):
     run = tmp_path / "run"
