@@ -33,6 +33,18 @@ from pamplate_sim.plant import load_plant_params  # noqa: E402
 from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
 
 CONFIG = ROOT / "config"
+#: The controller's /diagnostics keys shown: the callback's wall duration, the CPU time
+#: it used (the duration less preemption by other processes), the timer period.
+REPORTED = {
+    "compute median": "compute_median",
+    "compute p99": "compute_p99",
+    "compute max": "compute_max",
+    "compute CPU median": "cpu_median",
+    "compute CPU p99": "cpu_p99",
+    "period median": "period_median",
+    "period p99": "period_p99",
+    "period max": "period_max",
+}
 DELAYS = {"no transport delay": (0.0, 0.0), "4 ms sensor + 2 ms command delay": (0.004, 0.002)}
 
 
@@ -151,11 +163,9 @@ def node_timing(seconds: float, domain: int) -> dict:
         node.destroy_node()
         rclpy.shutdown(context=context)
     periods = np.diff(np.array(stamps)) if len(stamps) > 2 else np.array([np.nan])
+    measured = {f"{name} [ms]": float(report.get(f"{key} [ms]", "nan")) for name, key in REPORTED.items()}
     return {
-        "compute median [ms]": float(report.get("compute_median [ms]", "nan")),
-        "compute p99 [ms]": float(report.get("compute_p99 [ms]", "nan")),
-        "period median [ms]": float(report.get("period_median [ms]", "nan")),
-        "period p99 [ms]": float(report.get("period_p99 [ms]", "nan")),
+        **measured,
         "stamp period median [ms]": float(np.median(periods) * 1e3),
         "stamp period p99 [ms]": float(np.percentile(periods, 99) * 1e3),
         "commands seen": len(stamps),
@@ -174,34 +184,45 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1, help="sensor-noise seed of the batch runs")
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "37")))
     parser.add_argument("--skip-ros", action="store_true", help="accuracy only (no node timing)")
+    parser.add_argument("--skip-accuracy", action="store_true", help="node timing only")
+    parser.add_argument("--repeat", type=int, default=3, help="ROS timing runs (the machine's noise varies)")
     args = parser.parse_args()
 
-    rows = accuracy(args.seed)
-    print("## Closed loop, nonlinear plant + sensor models + Kalman estimator (batch)\n")
-    for scenario, label, values in rows:
-        print(f"### {scenario} ({label})")
-        print("| metric | value |\n| --- | --- |")
-        for k, v in values.items():
-            print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
-        print()
-    settle = [v["settling to 5 mm [s]"] for s, _, v in rows if s.startswith("settle")]
-    circle = [v["RMS error [mm]"] for s, _, v in rows if s.startswith("circle")]
-    timing = None if args.skip_ros else node_timing(args.seconds, args.domain)
-    if timing:
+    targets = []
+    if not args.skip_accuracy:
+        rows = accuracy(args.seed)
+        print("## Closed loop, nonlinear plant + sensor models + Kalman estimator (batch)\n")
+        for scenario, label, values in rows:
+            print(f"### {scenario} ({label})")
+            print("| metric | value |\n| --- | --- |")
+            for k, v in values.items():
+                print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+            print()
+        worst_settle = max(v["settling to 5 mm [s]"] for s, _, v in rows if s.startswith("settle"))
+        worst_circle = max(v["RMS error [mm]"] for s, _, v in rows if s.startswith("circle"))
+        targets += [("settling <= 2.0 s from 10 cm", f"{worst_settle:.2f} s (worst)", worst_settle <= 2.0),
+                    ("circle RMS <= 5 mm", f"{worst_circle:.2f} mm (worst)", worst_circle <= 5.0)]
+    if not args.skip_ros:
+        runs = [node_timing(args.seconds, args.domain) for _ in range(args.repeat)]
         print(f"## Controller node timing (simulator + controller as processes, {args.seconds:g} s, 200 Hz)\n")
-        print("| metric | value |\n| --- | --- |")
-        for k, v in timing.items():
-            print(f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |")
+        print("| metric | " + " | ".join(f"run {k + 1}" for k in range(len(runs))) + " |")
+        print("| --- |" + " ---: |" * len(runs))
+        for key in runs[0]:
+            cells = [f"{r[key]:.3f}" if isinstance(r[key], float) else str(r[key]) for r in runs]
+            print(f"| {key} | " + " | ".join(cells) + " |")
         print()
-    print("## Targets\n")
+        compute = [r["compute p99 [ms]"] for r in runs]
+        period = [r["period p99 [ms]"] for r in runs]
+        targets += [
+            ("callback p99 < 1 ms", ", ".join(f"{c:.3f}" for c in compute) + " ms",
+             all(c < 1.0 for c in compute)),
+            ("period p99 within 0.5 ms of 5 ms", ", ".join(f"{p:.3f}" for p in period) + " ms",
+             all(abs(p - 5.0) <= 0.5 for p in period)),
+        ]
+    print("## Targets (timing: every run)\n")
     print("| target | measured | verdict |\n| --- | --- | --- |")
-    worst_settle, worst_circle = max(settle), max(circle)
-    print(f"| settling <= 2.0 s from 10 cm | {worst_settle:.2f} s (worst) | {verdict(worst_settle <= 2.0)} |")
-    print(f"| circle RMS <= 5 mm | {worst_circle:.2f} mm (worst) | {verdict(worst_circle <= 5.0)} |")
-    if timing:
-        compute, period = timing["compute p99 [ms]"], timing["period p99 [ms]"]
-        print(f"| callback p99 < 1 ms | {compute:.3f} ms | {verdict(compute < 1.0)} |")
-        print(f"| period p99 within 0.5 ms of 5 ms | {period:.3f} ms | {verdict(abs(period - 5.0) <= 0.5)} |")
+    for name, measured, ok in targets:
+        print(f"| {name} | {measured} | {verdict(ok)} |")
     return 0
 
 

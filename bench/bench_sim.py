@@ -81,7 +81,7 @@ def accuracy_table() -> None:
     print("\n### RK4 accuracy against solve_ivp (DOP853, rtol 1e-12), 0.2 s of open-loop motion\n")
     print("| step | max position error [m] | max angle error [rad] | max dp error [Pa] |")
     print("| ---: | ---: | ---: | ---: |")
-    for dt in (1e-3, 5e-4, 2.5e-4):
+    for dt in (5e-3, 2e-3, 1e-3, 5e-4):
         plant = BatchPlant(PARAMS, x0[None], dt=dt)
         plant.advance(u[None], 0.2)
         error = np.abs(plant.state[0] - exact)

@@ -6,7 +6,7 @@ simulator:
     # 1.0: wall-clock real time, stamps are wall time. Any other value publishes /clock
     # and stamps with simulated time: 0.0 as fast as possible, e.g. 5.0 five times real time.
     real_time_factor: 1.0
-    integration_step: 1.0e-3     # [s] fixed RK4 step (at most 1 ms)
+    integration_step: 5.0e-3     # [s] largest RK4 step (at most 5 ms); the plant steps from event to event
     command_timeout: 0.1         # [s] a valve command is held this long, then valves neutral
     diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages
     seed: -1                     # noise seed; -1 draws a fresh one

@@ -86,7 +86,7 @@ def test_bad_inputs_are_refused(params):
     with pytest.raises(ValueError, match="shape"):
         plant.advance(np.full((3, 2), 5.0), 0.01)
     with pytest.raises(ValueError, match="dt"):
-        BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=5e-3)
+        BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=6e-3)
     with pytest.raises(ValueError, match="parameter sets"):
         BatchPlant([params], np.zeros((2, STATE_SIZE)))
 

@@ -110,7 +110,7 @@ def test_initial_position_off_the_plate_is_refused(params, config):
     "name, value, words",
     [
         ("real_time_factor", -1.0, "real_time_factor must be >= 0"),
-        ("integration_step", 0.005, "integration_step must be at most"),
+        ("integration_step", 0.006, "integration_step must be at most"),
         ("command_timeout", 0.0, "command_timeout must be positive"),
         ("initial_x", float("nan"), "initial_x must be finite"),
         ("seed", 1.5, "seed must be an integer"),

@@ -146,7 +146,7 @@ class ControllerNode(Node):
         self.loop.reference(seconds(msg.header.stamp), np.reshape(values, (ORDER + 1, 2)))
 
     def _tick(self) -> None:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         stamp = self.get_clock().now()
         command = self.loop.step(stamp.nanoseconds * 1e-9)
         header_stamp = stamp.to_msg()
@@ -160,7 +160,7 @@ class ControllerNode(Node):
             estimate.header.stamp, estimate.header.frame_id = header_stamp, topics.PLATE_FRAME
             self._estimate.publish(estimate)
         self._last = command
-        self.timing.record(started, time.perf_counter())
+        self.timing.record(started, time.perf_counter(), time.thread_time() - cpu_started)
 
     def _publish_valves(self, voltage, stamp) -> None:
         msg = ValveCommand(valve_x=float(voltage[0]), valve_y=float(voltage[1]), sequence=self._sequence)

@@ -3,9 +3,10 @@
 Integrator: classical fixed-step RK4, vectorized over the N plants, with the valve
 voltages held constant over each call of :meth:`BatchPlant.advance` (zero-order hold,
 like the real valve command). The fastest modes of the model are the valve lag
-(1/tau_v = 20 s^-1) and the open-loop poles near +-4 rad/s, so h = 1 ms puts
-|lambda h| <= 0.02, deep inside RK4's stability region (|lambda h| < 2.78 on the
-real axis) with a local error of order (lambda h)^5 / 120 ~ 3e-11. A fixed step
+(1/tau_v = 20 s^-1) and the open-loop poles near +-4 rad/s, so h = 1 ms (the
+default) puts |lambda h| <= 0.02, and the largest step accepted, 5 ms, |lambda h| <=
+0.1: deep inside RK4's stability region (|lambda h| < 2.78 on the real axis) with a
+local error of order (lambda h)^5 / 120 (3e-11 and 1e-7). A fixed step
 keeps the cost per simulated second constant and identical across the N plants;
 ``tests/test_batch.py`` checks it against scipy's solve_ivp at rtol 1e-10.
 
@@ -24,7 +25,7 @@ import numpy as np
 from pamplate_sim.plant import STATE_SIZE, PlantParams, ball_on_plate, derivatives_axis_first, stack_params
 
 #: Largest integration step accepted [s] (see the module docstring).
-MAX_STEP = 1e-3
+MAX_STEP = 5e-3
 
 
 class BatchPlant:

@@ -6,6 +6,7 @@ import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
 _stop = threading.Event()
@@ -32,10 +33,13 @@ def stop_requested() -> bool:
 def spin(node, step=None) -> None:
     """Spin ``node`` until a signal (or shutdown); ``step()``, if given, runs between polls.
 
-    The wait is bounded (0.1 s) so that a signal is seen even when nothing wakes the
-    executor, e.g. on simulated time once ``/clock`` has stopped.
+    rclpy's EventsExecutor (C++, timers on their own thread): the SingleThreadedExecutor
+    rebuilds its wait set in Python on every wake-up, and with it the simulator (1 kHz
+    poll) used 63 % of a core instead of 33 %. The wait is bounded (0.1 s) so
+    that a signal is seen even when nothing wakes the executor, e.g. on simulated time
+    once ``/clock`` has stopped.
     """
-    executor = rclpy.get_global_executor()
+    executor = EventsExecutor()
     executor.add_node(node)
     try:
         while rclpy.ok() and not _stop.is_set():

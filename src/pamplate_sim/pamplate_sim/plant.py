@@ -261,7 +261,8 @@ def clip_voltage(u: np.ndarray, params: PlantParams) -> np.ndarray:
 
 def _pressure_rate(dp: np.ndarray, u: np.ndarray, c: _Constants) -> np.ndarray:
     """d(dp)/dt, axis first: dp and u of shape (2, ...)."""
-    u = np.clip(u, c.valve_min, c.valve_max)
+    # minimum/maximum, not np.clip: the same result at a fraction of the call overhead.
+    u = np.minimum(np.maximum(u, c.valve_min), c.valve_max)
     rate = (c.valve_gain * (u - c.valve_neutral) - dp) / c.valve_time_constant
     held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
     return np.where(held, 0.0, rate)
@@ -281,7 +282,8 @@ def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
 
 
 def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
-    """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...).
+    """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...), the
+    same trailing shape (:func:`derivatives` broadcasts them).
 
     Both axes at once: ``s[0:4:2]`` is (x, y), ``s[1:4:2]`` their rates, ``s[4:8:2]``
     (theta_x, theta_y), ``s[5:8:2]`` their rates, ``s[8:10]`` (dp_x, dp_y). With
@@ -289,8 +291,9 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams) -> np.n
     """
     c = _constants(p)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
-    m22_centred = c.m22_centred.reshape((2,) + (1,) * (s.ndim - 1 - np.ndim(p.ball_mass)) + np.shape(p.ball_mass))
-    torque = c.torque_gain * np.clip(dp, -c.pressure_limit, c.pressure_limit)
+    axes, params_shape = c.m22_centred.shape[:1], c.m22_centred.shape[1:]
+    m22_centred = c.m22_centred.reshape(axes + (1,) * (s.ndim - c.m22_centred.ndim) + params_shape)
+    torque = c.torque_gain * np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
     sin_ang = np.sin(ang)
     mb_pos = c.ball_mass * pos
     # Each axis's 2x2 mass matrix [[m11, m12], [m12, m22]] [xdd, thdd] = [f1, f2], solved.
@@ -298,7 +301,7 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams) -> np.n
     f1 = mb_pos * rate**2 - c.ball_weight * sin_ang
     f2 = torque - 2.0 * mb_pos * vel * rate - c.ball_weight * (pos * np.cos(ang) - c.ball_radius * sin_ang)
     det = c.m11 * m22 - c.m12 * c.m12
-    out = np.empty((STATE_SIZE,) + np.broadcast_shapes(s.shape[1:], u.shape[1:]))
+    out = np.empty(s.shape)
     out[0:4:2] = vel
     out[1:4:2] = (m22 * f1 - c.m12 * f2) / det
     out[4:8:2] = rate

@@ -32,7 +32,7 @@ class SimulatorConfig:
             "-", "simulated s per wall s; 1 = real time, 0 = as fast as possible; != 1 publishes /clock", read_only=True
         )
     )
-    integration_step: float = field(metadata=doc("s", "fixed RK4 step, at most 1 ms", read_only=True))
+    integration_step: float = field(metadata=doc("s", "largest RK4 step, at most 5 ms", read_only=True))
     command_timeout: float = field(metadata=doc("s", "a valve command is held this long, then valves neutral"))
     diagnostics_period: float = field(metadata=doc("s", "simulated time between /diagnostics messages"))
     seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
@@ -168,6 +168,17 @@ class SimulatedRig:
 
     def advance_to(self, t_end: float) -> list[TouchSample | ImuSample]:
         """Integrate to ``t_end`` (s); returns the samples due up to it, oldest first."""
+        samples = self.samples_until(t_end)
+        self._integrate_to(t_end)
+        return samples
+
+    def samples_until(self, t_end: float) -> list[TouchSample | ImuSample]:
+        """The samples due up to ``t_end``, integrating only as far as the last of them.
+
+        The real-time simulator polls with this: between samples nothing needs the
+        state, so the plant takes one RK4 step per interval between events (samples
+        and command changes) instead of one per poll.
+        """
         samples: list[TouchSample | ImuSample] = []
         while True:
             t_touch, t_imu = self._next_touch_time(), self._imu_time(self._imu_index)
@@ -181,7 +192,6 @@ class SimulatedRig:
                     samples.append(sample)
             else:
                 samples.append(self._imu_event(t_imu))
-        self._integrate_to(t_end)
         return samples
 
     def _integrate_to(self, t: float) -> None:

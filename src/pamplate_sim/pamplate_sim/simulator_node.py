@@ -1,9 +1,9 @@
 """The simulator node: stands in for the hardware driver (same topics, types and QoS).
 
 Wiring only; the rig (plant, sensors, command hold) is :mod:`pamplate_sim.rig`.
-Real time (``real_time_factor: 1.0``): a 1 ms wall timer advances the plant to the
-elapsed wall time and publishes the samples that fell due (so at most ~1 ms after
-their instant), stamped with wall time.
+Real time (``real_time_factor: 1.0``): a 1 ms wall timer publishes the samples that
+fell due (so at most ~1 ms after their instant), stamped with wall time; the plant is
+integrated only from event to event (samples, command arrivals), one RK4 step each.
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
 as possible: ``main`` alternates one step to the next sample instant (publishing
 ``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
@@ -105,16 +105,18 @@ class SimulatorNode(Node):
         """Advance to the next sample instant (fast mode)."""
         self._advance(self.rig.next_sample_time())
 
-    def _advance(self, t: float) -> None:
+    def _advance(self, t: float, integrate: bool = False) -> None:
+        """Publish the samples due by ``t``; ``integrate`` also brings the plant to ``t``
+        (a new command acts from then on); otherwise it stops at the last sample."""
         if t < self.rig.time:
             return
-        for sample in self.rig.advance_to(t):
+        for sample in self.rig.advance_to(t) if integrate else self.rig.samples_until(t):
             if isinstance(sample, TouchSample):
                 self._publish_touch(sample)
             else:
                 self._publish_imu(sample)
         if self.clock_pub is not None:
-            self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))
+            self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(t)))
         if self.rig.time >= self._next_diagnostics:
             self._publish_diagnostics()
             self._next_diagnostics = self.rig.time + self.config.diagnostics_period
@@ -188,7 +190,7 @@ class SimulatorNode(Node):
 
     def _on_command(self, msg) -> None:
         if self.config.real_time_factor > 0:
-            self._advance(self._wall_target())  # the old command acted until now
+            self._advance(self._wall_target(), integrate=True)  # the old command acted until now
         if not self.rig.command(np.array([msg.valve_x, msg.valve_y])):
             self.get_logger().warning(
                 f"ignoring a non-finite valve command ({msg.valve_x}, {msg.valve_y}); treated as missing",
