@@ -115,6 +115,21 @@ def accuracy(seed: int) -> list[tuple[str, str, dict]]:
     return rows
 
 
+def machine_floor(seconds: float = 10.0, period: float = 0.005) -> dict:
+    """A bare Python loop sleeping to the same 5 ms grid, nothing else running: how late
+    this machine wakes a process up, the floor under any timer's period jitter."""
+    late, next_wake = [], time.monotonic()
+    end = next_wake + seconds
+    while next_wake < end:
+        next_wake += period
+        time.sleep(max(0.0, next_wake - time.monotonic()))
+        late.append(time.monotonic() - next_wake)
+    late = np.array(late) * 1e3
+    return {"wake-up lateness median [ms]": float(np.median(late)),
+            "wake-up lateness p99 [ms]": float(np.percentile(late, 99)),
+            "wake-up lateness max [ms]": float(late.max())}
+
+
 def node_timing(seconds: float, domain: int) -> dict:
     """Start simulator and controller (real time), collect the controller's own timing report."""
     import pamplate_topics as topics
@@ -203,8 +218,9 @@ def main() -> int:
         targets += [("settling <= 2.0 s from 10 cm", f"{worst_settle:.2f} s (worst)", worst_settle <= 2.0),
                     ("circle RMS <= 5 mm", f"{worst_circle:.2f} mm (worst)", worst_circle <= 5.0)]
     if not args.skip_ros:
-        runs = [node_timing(args.seconds, args.domain) for _ in range(args.repeat)]
+        runs = [{**machine_floor(), **node_timing(args.seconds, args.domain)} for _ in range(args.repeat)]
         print(f"## Controller node timing (simulator + controller as processes, {args.seconds:g} s, 200 Hz)\n")
+        print("Each run: first 10 s of a bare sleeping loop alone (the machine's floor), then the nodes.\n")
         print("| metric | " + " | ".join(f"run {k + 1}" for k in range(len(runs))) + " |")
         print("| --- |" + " ---: |" * len(runs))
         for key in runs[0]:

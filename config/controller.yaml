@@ -2,6 +2,9 @@
 # docs/control.md explains the design and every value below.
 controller:
   ros__parameters:
+    # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
+    # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
+    realtime_priority: 50
     rate: 200.0                  # [Hz] control loop; the LQR is designed for 1/rate
     feedforward: true            # reference state and input from the trajectory's derivatives
     # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are

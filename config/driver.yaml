@@ -3,6 +3,9 @@
 # rewrites the touchscreen corner readings and the gyro bias in this file.
 driver:
   ros__parameters:
+    # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
+    # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
+    realtime_priority: 50
     serial:
       port: /dev/ttyACM0           # [path] the Mega's USB serial (a udev symlink is best)
       baud: 250000                 # [bit/s] exact at 16 MHz (docs/protocol.md, baud budget)

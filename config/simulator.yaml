@@ -6,6 +6,9 @@ simulator:
     # 1.0: wall-clock real time, stamps are wall time. Any other value publishes /clock
     # and stamps with simulated time: 0.0 as fast as possible, e.g. 5.0 five times real time.
     real_time_factor: 1.0
+    # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
+    # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
+    realtime_priority: 50
     integration_step: 5.0e-3     # [s] largest RK4 step (at most 5 ms); the plant steps from event to event
     command_timeout: 0.1         # [s] a valve command is held this long, then valves neutral
     diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages

@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pamplate_control.config import ControllerConfig, build_loop, load_controller_config, read_parameters
+from pamplate_control.config import ControllerConfig, build_loop, load_controller_config, read_controller_parameters
 from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
 
@@ -178,14 +178,14 @@ def test_stale_reference_is_held_without_its_derivatives():
     ],
 )
 def test_bad_parameter_is_refused_naming_it(name, value, reason):
-    values = read_parameters(CONFIG / "controller.yaml", "controller")
+    values = read_controller_parameters(CONFIG / "controller.yaml")
     values[name] = value
     with pytest.raises(ValueError, match=reason):
         ControllerConfig.from_parameters(values)
 
 
 def test_explicit_weights_override_brysons_rule():
-    values = read_parameters(CONFIG / "controller.yaml", "controller")
+    values = read_controller_parameters(CONFIG / "controller.yaml")
     values["lqr.r"] = [10.0, 10.0]
     config = ControllerConfig.from_parameters(values)
     q, r = config.weights()

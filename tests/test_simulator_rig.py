@@ -19,7 +19,8 @@ def params():
 @pytest.fixture(scope="module")
 def config():
     values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())["simulator"]["ros__parameters"]
-    return SimulatorConfig.from_mapping({k: v for k, v in values.items() if k not in ("touchscreen", "imu")})
+    own = {k: v for k, v in values.items() if k not in ("touchscreen", "imu", "realtime_priority")}
+    return SimulatorConfig.from_mapping(own)
 
 
 @pytest.fixture

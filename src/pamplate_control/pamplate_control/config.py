@@ -31,6 +31,8 @@ SCALARS = {
     "rate": ("Hz", "control loop rate; the gains are designed for this period"),
     "feedforward": ("-", "add the reference state and input from the trajectory's derivatives"),
 }
+#: Parameters of the node's process, not of the control law (pamplate_sim.node_runtime).
+NODE_PARAMETERS = ("realtime_priority",)
 #: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
 WEIGHTS = {
     "lqr.q": (STATE_SIZE, "explicit LQR state weight Q: 10 diagonal or 100 row-major values (overrides bryson.*)"),
@@ -124,9 +126,14 @@ def read_parameters(path: str | Path, node: str) -> dict[str, Any]:
         raise ValueError(f"{path}: expected '{node}: ros__parameters:'") from None
 
 
+def read_controller_parameters(path: str | Path) -> dict[str, Any]:
+    """The control law's flat parameters in a controller YAML (the node's own left out)."""
+    return {k: v for k, v in read_parameters(path, "controller").items() if k not in NODE_PARAMETERS}
+
+
 def load_controller_config(path: str | Path) -> ControllerConfig:
     try:
-        return ControllerConfig.from_parameters(read_parameters(path, "controller"))
+        return ControllerConfig.from_parameters(read_controller_parameters(path))
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
 

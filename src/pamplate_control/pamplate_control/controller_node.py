@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pamplate_topics as topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import run
+from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -39,6 +39,7 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         self.plant = declare_plant_parameters(self, on_change=self._plant_changed)
         defaults = installed_defaults("controller", "controller.yaml")
+        declare_realtime_priority(self, defaults.pop(REALTIME_PRIORITY))
         declare(self, defaults, describe, optional_arrays=tuple(WEIGHTS))
         self._names = tuple(defaults) + tuple(n for n in WEIGHTS if n not in defaults)
         self.config = ControllerConfig.from_parameters(current(self, self._names))
@@ -169,7 +170,9 @@ class ControllerNode(Node):
         self._sequence = (self._sequence + 1) % 2**32
 
     def publish_neutral(self) -> None:
-        """Valves to neutral (on the way out)."""
+        """Valves to neutral (on the way out), unless rclpy is down already."""
+        if not self.context.ok():
+            return
         neutral = self.plant.valve_neutral_voltage
         self._publish_valves((neutral, neutral), self.get_clock().now().to_msg())
 

@@ -8,15 +8,14 @@ documented in docs/driver.md).
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pamplate_topics as topics
 import rclpy
 from ament_index_python.packages import get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
 from pamplate_sim.parameters import declare_dataclass_parameters, ros_parameters
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
@@ -39,6 +38,7 @@ class DriverNode(Node):
     def __init__(self) -> None:
         super().__init__("driver")
         defaults = ros_parameters(installed_driver_yaml(), "driver")
+        declare_realtime_priority(self, defaults[REALTIME_PRIORITY])
         link = declare_dataclass_parameters(self, "serial", LinkConfig, defaults["serial"],
                                             lambda c: self.bridge.link.reconfigure(c))
         commands = declare_dataclass_parameters(self, "commands", CommandConfig, defaults["commands"],
@@ -120,18 +120,4 @@ class DriverNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as error:  # a bad parameter, named in the message
-        rclpy.logging.get_logger("driver").error(str(error))
-        sys.exit(1)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run("driver", DriverNode, args, before_destroy=DriverNode.close)

@@ -1,13 +1,18 @@
-"""Start-up and spinning shared by the pamplate nodes (rclpy wiring only)."""
+"""Start-up, scheduling and spinning shared by the pamplate nodes (rclpy wiring only)."""
 
+import os
 import signal
 import sys
 import threading
 
 import rclpy
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+
+#: The parameter of the nodes on the control path (simulator, driver, controller).
+REALTIME_PRIORITY = "realtime_priority"
 
 _stop = threading.Event()
 
@@ -28,6 +33,37 @@ def init_with_python_signals(args=None) -> None:
 
 def stop_requested() -> bool:
     return _stop.is_set()
+
+
+def declare_realtime_priority(node, default: int) -> int:
+    """Declare ``realtime_priority``: SCHED_FIFO priority of the node's loop, 0 = normal."""
+    descriptor = ParameterDescriptor(
+        description="SCHED_FIFO priority (1-99) of the executor's threads, as ros2_control's thread_priority; "
+        "0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); without it: a warning",
+        read_only=True,
+        integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
+    )
+    return node.declare_parameter(REALTIME_PRIORITY, default, descriptor).value
+
+
+def use_realtime_priority(node, priority: int) -> None:
+    """SCHED_FIFO at ``priority`` for every thread of the process (DDS's receive
+    threads, the driver's serial reader) and, inherited, the ones started later (the
+    executor's timer thread): the loop then preempts every normally scheduled process
+    (the recorder, a plotting tool, a compiler) instead of sharing the cores with them.
+    """
+    if priority <= 0:
+        node.get_logger().info(f"normal scheduling ({REALTIME_PRIORITY} 0)")
+        return
+    try:
+        for thread in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(thread), os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        node.get_logger().warning(
+            f"{REALTIME_PRIORITY} {priority} not granted (no root, no rtprio limit): normal scheduling"
+        )
+        return
+    node.get_logger().info(f"real-time scheduling: SCHED_FIFO priority {priority}")
 
 
 def spin(node, step=None) -> None:
@@ -52,25 +88,32 @@ def spin(node, step=None) -> None:
         executor.remove_node(node)
 
 
-def run(name: str, make_node, args=None, before_destroy=None) -> None:
+def run(name: str, make_node, args=None, before_destroy=None, step=None) -> None:
     """The ``main`` of a node: init, build, spin until a signal, clean up.
 
     A ValueError while building is a bad parameter: said with the node's name, exit 2.
-    ``before_destroy(node)`` runs while the context is still valid (a safe state).
+    ``before_destroy(node)`` runs before the node is destroyed, the context still valid
+    unless something else shut it down (a safe state: neutral valves). ``step(node)``
+    returns what :func:`spin` runs between polls, or None. A node that declared
+    ``realtime_priority`` runs at it.
     """
     init_with_python_signals(args)
-    node = None
     try:
         node = make_node()
-        spin(node)
-    except ExternalShutdownException:
-        pass
     except ValueError as error:
         print(f"{name}: bad parameter: {error}", file=sys.stderr)
+        rclpy.try_shutdown()
         sys.exit(2)
+    between_polls = None if step is None else step(node)
+    if node.has_parameter(REALTIME_PRIORITY):
+        # A loop that never blocks (between_polls) must not run above everything else.
+        use_realtime_priority(node, 0 if between_polls else node.get_parameter(REALTIME_PRIORITY).value)
+    try:
+        spin(node, between_polls)
+    except ExternalShutdownException:
+        pass
     finally:
-        if node is not None:
-            if before_destroy is not None and rclpy.ok():
-                before_destroy(node)
-            node.destroy_node()
+        if before_destroy is not None:
+            before_destroy(node)
+        node.destroy_node()
         rclpy.try_shutdown()

@@ -11,21 +11,18 @@ as possible: ``main`` alternates one step to the next sample instant (publishing
 
 from __future__ import annotations
 
-import sys
 import time
 
 import numpy as np
 import pamplate_topics as topics
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
-from pamplate_sim.node_runtime import init_with_python_signals, spin
+from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
 from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -40,6 +37,7 @@ class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__("simulator")
         defaults = ros_parameters(installed_config("simulator.yaml"), "simulator")
+        declare_realtime_priority(self, defaults.pop(REALTIME_PRIORITY))
         own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
         self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config)
         params = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(p))
@@ -218,21 +216,8 @@ def _answer(response, error: str | None, done: str):
 
 
 def main(args=None) -> None:
-    init_with_python_signals(args)
-    try:
-        node = SimulatorNode()
-    except ValueError as error:
-        rclpy.logging.get_logger("simulator").fatal(f"bad parameter: {error}")
-        rclpy.try_shutdown()
-        sys.exit(1)
-    try:
-        # As fast as possible: one sample instant, then commands and services, in turn.
-        spin(node, node.step if node.runs_flat_out else None)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # As fast as possible: one sample instant, then commands and services, in turn.
+    run("simulator", SimulatorNode, args, step=lambda node: node.step if node.runs_flat_out else None)
 
 
 if __name__ == "__main__":
