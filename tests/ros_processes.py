@@ -7,6 +7,7 @@ installable from PyPI), so a test that passes here also passes for ``ros2 run``.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
@@ -85,3 +86,26 @@ def wait_for(condition, timeout: float, interval: float = 0.05, spin=None) -> bo
         if condition():
             return True
     return condition()
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def node_in_own_context(make_node, domain_id: int):
+    """``make_node(context=...)`` in an rclpy context of its own on ``domain_id``."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = make_node(context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -97,3 +97,22 @@ def test_stable_with_transport_delays():
     assert error(run)[run.t >= 3.0].max() < 0.005
     late = run.voltages[run.t >= 3.0, 0] - PARAMS.valve_neutral_voltage
     assert np.abs(late).max() < 2.0  # no limit cycle between the valve's end stops
+
+
+def test_a_stalled_plant_process_is_ridden_out():
+    """0.2 s in which no sample leaves the plant and no command reaches it (a starved
+    simulator or driver): the samples of the gap arrive in a burst, the held command
+    gives way to neutral after the watchdog, and the loop recovers on its own. (At
+    0.3 s the ball still stays on, with excursions up to about 55 mm.)"""
+    circle = Circle(0.0, 0.0, 0.1, 10.0)
+    start = np.zeros(10)
+    start[[0, 2]], start[[1, 3]] = circle.sample(0.0)[:2]
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [offset(0.0, 0.0), start] * 2, 4.0, [Center(), circle] * 2,
+                  seed=4, stall=(1.5, 0.2))
+    assert not run.left_plate.any()
+    e = error(run)
+    assert e[run.t > 1.5].max() < 0.05  # measured up to about 22 mm
+    assert e[run.t > 3.5].max() < 0.005
+    stalled = (run.t > 1.65) & (run.t < 1.7)
+    assert np.all(run.modes[stalled] == MODE_FAILSAFE)  # stale sensors: neutral valves
+    assert np.all(run.modes[run.t > 2.5] == MODE_ACTIVE)

@@ -4,22 +4,15 @@ import subprocess
 
 import numpy as np
 import pytest
-import rclpy
 from pamplate_control.controller_node import ControllerNode
 from rclpy.parameter import Parameter
-from ros_processes import executable, isolated_env
+from ros_processes import executable, isolated_env, node_in_own_context
 
 
 @pytest.fixture
 def node(ros_domain):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    controller = ControllerNode(context=context)
-    try:
+    with node_in_own_context(ControllerNode, ros_domain) as controller:
         yield controller
-    finally:
-        controller.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 @pytest.mark.parametrize(

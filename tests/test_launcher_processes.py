@@ -16,7 +16,7 @@ import time
 
 import pytest
 from pamplate_bringup.processes import Supervisor, describe_exit, node_environment
-from ros_processes import wait_for
+from ros_processes import alive, wait_for
 
 #: A stand-in node: prints, and on SIGINT notes its name in a file and exits 0 after a moment.
 NODE = textwrap.dedent("""
@@ -34,14 +34,6 @@ NODE = textwrap.dedent("""
         time.sleep(0.05)
 """)
 STUBBORN = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 @pytest.fixture
@@ -77,7 +69,7 @@ def test_stop_goes_in_order_one_after_the_other(supervisor, tmp_path):
     times = [float(t) for _, t in entries]
     # Each got its SIGINT only after the one before had exited (each takes 0.2 s to stop).
     assert times[1] - times[0] >= 0.2 and times[2] - times[1] >= 0.2
-    assert not any(_alive(p.pid) for p in processes)
+    assert not any(alive(p.pid) for p in processes)
 
 
 def test_a_process_ignoring_sigint_is_killed_after_the_bounded_wait(tmp_path):
@@ -88,7 +80,7 @@ def test_a_process_ignoring_sigint_is_killed_after_the_bounded_wait(tmp_path):
     (result,) = supervisor.stop(["stubborn"])
     assert result.killed and result.code == -signal.SIGKILL
     assert time.monotonic() - started < 3.0
-    assert not _alive(process.pid)
+    assert not alive(process.pid)
     assert "stopped stubborn: killed after" in supervisor.out.getvalue()
 
 
@@ -121,10 +113,10 @@ def test_nodes_die_with_a_killed_launcher(tmp_path):
             line = launcher.stdout.readline()
             assert line, "the stand-in launcher ended early"
         child = int(line.split()[1])
-        assert _alive(child)
+        assert alive(child)
         os.killpg(launcher.pid, signal.SIGKILL)
         launcher.wait(timeout=10)
-        assert wait_for(lambda: not _alive(child), timeout=10), f"pid {child} outlived its launcher"
+        assert wait_for(lambda: not alive(child), timeout=10), f"pid {child} outlived its launcher"
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)

@@ -21,7 +21,7 @@ import pytest
 import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
-from ros_processes import CONFIG, ROOT, isolated_env, start, stop, wait_for
+from ros_processes import CONFIG, ROOT, alive, isolated_env, start, stop, wait_for
 
 from pamplate_bringup import analysis
 
@@ -43,14 +43,6 @@ def _scenario_file(tmp_path):
 
 def _pids(log_text: str) -> dict[str, int]:
     return {name: int(pid) for name, pid in re.findall(r"\[launch\] started (\w+) \(pid (\d+)\)", log_text)}
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def _rate(node_yaml: str, node: str, *keys: str) -> float:
@@ -100,7 +92,7 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     assert code == 0, text[-5000:]
     pids = _pids(text)
     assert set(pids) == {"recorder", "simulator", "reference", "controller"}
-    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+    assert not [name for name, pid in pids.items() if alive(pid)], "processes left behind"
     assert "[launch] bag:" in text and "[launch] report:" in text
 
     metrics = yaml.safe_load((run / "report" / "metrics.json").read_text())
@@ -164,7 +156,7 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     text = log.read_text()
     assert launcher.returncode != 0
     assert "FAILED: node controller died (killed by SIGKILL)" in text
-    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+    assert not [name for name, pid in pids.items() if alive(pid)], "processes left behind"
 
 
 # The whole graph in real time on 2 shared cores: a process starved for more than the
@@ -186,7 +178,7 @@ def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, 
     assert code == 0, text[-5000:]
     stopped = re.findall(r"\[launch\] stopped (\w+): exit code 0", text)
     assert stopped == ["controller", "reference", "recorder", "simulator"]
-    assert not [name for name, pid in pids.items() if _alive(pid)], "processes left behind"
+    assert not [name for name, pid in pids.items() if alive(pid)], "processes left behind"
     assert (run / "bag" / "metadata.yaml").is_file()
     assert (run / "report" / "metrics.md").is_file()
     experiment = yaml.safe_load((run / "experiment.yaml").read_text())

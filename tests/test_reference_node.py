@@ -7,7 +7,7 @@ import rclpy
 from pamplate_control.config import read_parameters
 from pamplate_control.reference_node import ReferenceNode
 from rclpy.parameter import Parameter
-from ros_processes import CONFIG
+from ros_processes import CONFIG, node_in_own_context
 
 from pamplate_control import reference_config
 
@@ -16,14 +16,8 @@ DEFAULTS = read_parameters(CONFIG / "reference.yaml", "reference")
 
 @pytest.fixture
 def node(ros_domain):
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
-    reference = ReferenceNode(context=context)
-    try:
+    with node_in_own_context(ReferenceNode, ros_domain) as reference:
         yield reference
-    finally:
-        reference.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def test_switch_to_circle_blends_in_and_then_follows_it(node):

@@ -157,7 +157,7 @@ def test_valve_command_tilts_the_plate_then_stale_command_goes_neutral(sim):
     # REP-103: angular_velocity.y = -theta_x_dot (beyond the -0.0017 rad/s bias and noise).
     assert wait_for(lambda: any(m.angular_velocity.y < -0.1 for _, m in probe.received["imu"]), 3.0,
                     spin=probe.spin)
-    probe.spin(0.8)  # command_timeout 0.1 s, then the lag decays towards neutral's dp = 0
+    probe.spin(0.8)  # command_timeout, then the lag decays towards neutral's dp = 0
     # dp_x rises while a command is held and falls once it ran out; from its last rise on
     # (in simulated time, whatever the load did to the command stream) it decays.
     states = [m for _, m in probe.received["state"]]

@@ -57,14 +57,15 @@ def test_x_and_y_are_read_at_their_own_instants(rig, params):
 
 
 def test_command_is_held_for_the_timeout_then_neutral(rig, params):
+    timeout = rig.config.command_timeout
     assert rig.command(np.array([5.02, 4.96]))  # small: the unstable plate stays near level
-    rig.advance_to(0.099)
+    rig.advance_to(timeout - 0.001)
     assert rig.applied_input.tolist() == [5.02, 4.96] and not rig.command_stale
     peak = rig.state[8:10].copy()
     assert peak[0] > 0 > peak[1]
-    rig.advance_to(0.101)
+    rig.advance_to(timeout + 0.001)
     assert rig.command_stale and rig.applied_input.tolist() == [5.0, 5.0]
-    rig.advance_to(0.1 + 5 * params.valve_time_constant)
+    rig.advance_to(timeout + 5 * params.valve_time_constant)
     assert rig.ball_on_plate
     assert np.all(np.abs(rig.state[8:10]) < 0.01 * np.abs(peak))  # exp(-5) of it: decayed to neutral's 0
 

@@ -16,9 +16,8 @@ import pamplate_topics
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_share_directory
+from pamplate_sim.node_runtime import run
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
@@ -134,24 +133,8 @@ class Recorder(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    recorder = None
-    try:
-        recorder = Recorder()
-        # The C++ events executor: a third of the default one's CPU per message (8 % of a
-        # core instead of 24 % at the rig's 1,300 messages/s: bench/recorder_throughput.py).
-        # Its spin() never ran our timers here; spin_once in a loop does.
-        executor = EventsExecutor()
-        executor.add_node(recorder)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, WriterError) as error:
-        rclpy.logging.get_logger("recorder").error(str(error))
-        raise SystemExit(1) from None
-    finally:
-        if recorder is not None:
-            recorder.close()  # here, not in a shutdown callback: those do not run on Ctrl-C
-            recorder.destroy_node()
-        rclpy.try_shutdown()
+    # Spun by rclpy's C++ EventsExecutor (pamplate_sim.node_runtime): a third of the default
+    # one's CPU per message, 8 % of a core instead of 24 % at the rig's 1,300 messages/s
+    # (bench/recorder_throughput.py). The bag is closed on the way out, not in a shutdown
+    # callback: those do not run on Ctrl-C.
+    run("recorder", Recorder, args, before_destroy=Recorder.close, start_errors=(ValueError, OSError, WriterError))

@@ -55,6 +55,8 @@ def run_rig(
     plant_params: Sequence[PlantParams] | None = None,
     command_delay: float = 0.0,
     sensor_delay: float = 0.0,
+    stall: tuple[float, float] | None = None,
+    command_timeout: float = 0.05,
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
@@ -64,6 +66,11 @@ def run_rig(
     plant) makes the simulated plants differ from ``params``, which the controller uses.
     ``command_delay`` [s] is the time from a control step to its command acting, and
     ``sensor_delay`` [s] from a sample's instant to the controller having it (transport).
+    ``stall`` = (start, length) [s]: the plant's process stops for that long (a starved
+    simulator, a busy driver): the samples of the gap reach the controller at its end,
+    all at once with their own stamps, and the commands sent meanwhile act only then.
+    A command older than ``command_timeout`` [s] gives way to neutral, as the
+    simulator and the driver's host watchdog do.
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
@@ -73,17 +80,25 @@ def run_rig(
     plant = BatchPlant(params if plant_params is None else plant_params, x0)
     screen, gyro = TouchscreenModel(touchscreen, params, rng, n), ImuModel(imu, params, rng, n)
     loops = [build_loop(params, config) for _ in range(n)]
-    u = np.full((n, 2), params.valve_neutral_voltage)
+    neutral = np.full((n, 2), params.valve_neutral_voltage)
+    u = neutral.copy()
+    commanded_at = [0.0]  # [s] when the command in u arrived
     screen_period, imu_period = 1.0 / touchscreen.rate, 1.0 / imu.rate
     next_x, next_imu, next_control = 0.0, 0.0, control_phase
     in_flight: list[tuple[float, int, Callable[[], None]]] = []  # heap: (time, order, delivery)
     order = itertools.count()
 
     def deliver(t_now: float, delay: float, action: Callable[[], None]) -> None:
+        if stall is not None and stall[0] <= t_now + delay < stall[0] + stall[1]:
+            delay = stall[0] + stall[1] - t_now
         if delay > 0:
             heapq.heappush(in_flight, (t_now + delay, next(order), action))
         else:
             action()
+
+    def apply(command: np.ndarray) -> None:
+        u[...] = command
+        commanded_at[0] = plant.t
 
     def feed_touch(x_time, y_time, reading):
         for i, loop in enumerate(loops):
@@ -103,7 +118,10 @@ def run_rig(
         t = min(next_x, next_y, next_imu, next_control, next_delivery)
         if t > end:
             break
-        plant.advance(u, max(0.0, t - plant.t))
+        expiry = commanded_at[0] + command_timeout
+        if plant.t < expiry < t:
+            plant.advance(u, expiry - plant.t)
+        plant.advance(u if plant.t < expiry else neutral, max(0.0, t - plant.t))
         if t == next_delivery:
             heapq.heappop(in_flight)[2]()
         elif t == next_x:
@@ -135,7 +153,7 @@ def run_rig(
                 row["m"].append(command.mode)
                 row["f"].append(command.faults)
             row["s"] = plant.state.copy()
-            deliver(t, command_delay, functools.partial(np.copyto, u, commanded))
+            deliver(t, command_delay, functools.partial(apply, commanded))
             log["t"].append(t)
             for k, v in row.items():
                 log[k].append(np.array(v))

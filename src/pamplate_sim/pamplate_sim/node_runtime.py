@@ -88,10 +88,11 @@ def spin(node, step=None) -> None:
         executor.remove_node(node)
 
 
-def run(name: str, make_node, args=None, before_destroy=None, step=None) -> None:
+def run(name: str, make_node, args=None, before_destroy=None, step=None, start_errors=(ValueError,)) -> None:
     """The ``main`` of a node: init, build, spin until a signal, clean up.
 
-    A ValueError while building is a bad parameter: said with the node's name, exit 2.
+    A ``start_errors`` exception while building (a ValueError is a bad parameter) is
+    said with the node's name, exit 2.
     ``before_destroy(node)`` runs before the node is destroyed, the context still valid
     unless something else shut it down (a safe state: neutral valves). ``step(node)``
     returns what :func:`spin` runs between polls, or None. A node that declared
@@ -100,8 +101,9 @@ def run(name: str, make_node, args=None, before_destroy=None, step=None) -> None
     init_with_python_signals(args)
     try:
         node = make_node()
-    except ValueError as error:
-        print(f"{name}: bad parameter: {error}", file=sys.stderr)
+    except start_errors as error:
+        reason = "bad parameter" if isinstance(error, ValueError) else "cannot start"
+        print(f"{name}: {reason}: {error}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
     between_polls = None if step is None else step(node)
