@@ -122,9 +122,12 @@ class KalmanEstimator:
         self._augmented = np.zeros((n + m, n + m))
         self._augmented[:n, :n], self._augmented[:n, n:] = self.a, self.b
         self._transition = lru_cache(maxsize=4096)(self._compute_transition)
-        self._noise = lru_cache(maxsize=512)(self._compute_noise)
-        for steps in range(round(max_age / TIME_QUANTUM) + 1):  # every sample age: no expm while running
+        self._noise = lru_cache(maxsize=4096)(self._compute_noise)
+        # Every sample age and every period up to max_age: no expm while running (one
+        # costs about a millisecond, the whole control period's budget).
+        for steps in range(round(max_age / TIME_QUANTUM) + 1):
             self._transition(steps)
+            self._noise(steps)
         self.reset()
 
     @property
