@@ -120,8 +120,8 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     }
     for topic, (rate, fraction) in expected.items():
         times = data.receive_times[topic]
-        span = times[-1] - times[0]
-        assert span > DURATION
+        span = times[-1] - times[0]  # the launcher's start to stop events: the duration
+        assert span > DURATION - 0.05
         assert fraction * rate * span <= len(times) <= 1.05 * rate * span + 1, (topic, len(times), span)
     for topic in ("state/estimate", "/diagnostics"):
         assert len(data.receive_times[topic]) > 0, topic

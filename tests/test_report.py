@@ -229,6 +229,22 @@ def test_the_launchers_start_event_is_time_zero():
     assert m["rates"]["touchscreen"]["count"] == int((END - 0.5) * 200) + 1
 
 
+def test_the_launchers_stop_event_ends_the_experiment():
+    """What follows the stop (nodes shutting down, the ball rolling off) stays out too."""
+    stop_at = 10.0
+    builder = ExperimentBuilder()
+    for topic, msg, ns in synthetic_messages():
+        builder.add(topic, msg, ns)
+    builder.add("/experiment/event", _event(stop_at, "stop", "experiment over"), T0 + round(stop_at * 1e9))
+    data = builder.build()
+    assert [e.name for e in data.events] == ["place_ball", "set_parameters"]
+    assert data.series["true"].t[-1] == stop_at and data.receive_times["touchscreen"][-1] == stop_at
+    m = analysis.metrics(data)
+    assert m["rates"]["touchscreen"]["count"] == int(stop_at * 200) + 1
+    full = _direct_metrics()
+    assert m["settling"]["settling_time_s"] == pytest.approx(full["settling"]["settling_time_s"])
+
+
 def test_a_bag_without_the_needed_topics_gives_a_clear_error(tmp_path):
     store = typestore_with([("pamplate_msgs", share("pamplate_msgs") / "msg")])
     writer = BagWriter(tmp_path / "bag", store)

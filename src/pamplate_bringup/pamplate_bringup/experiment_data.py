@@ -75,6 +75,9 @@ _COLUMNS = {
 EVENTS = "experiment/event"
 #: The launcher's event when the graph is up: the experiment's t = 0.
 START_EVENT = "start"
+#: The launcher's event before it stops the nodes: the experiment's end (what follows
+#: is shut-down, e.g. the ball rolling off a plate whose controller stopped first).
+STOP_EVENT = "stop"
 #: Topic name (as recorded, namespace stripped) -> series it feeds.
 TOPIC_SERIES = {
     "state/true": "true",
@@ -145,31 +148,37 @@ class ExperimentBuilder:
                 target.append((stamp, status.name, status.message, level))
 
     def build(self) -> ExperimentData:
-        """The arrays; from the launcher's ``start`` event on when there is one (t = 0 there)."""
+        """The arrays, between the launcher's ``start`` (t = 0) and ``stop`` events where
+        there are any."""
         if self._t0 is None:
             raise ValueError("no messages")
         starts = [t for t, name, _, _ in self._events if name == START_EVENT]
         t0 = min(starts) if starts else self._t0
+        stops = [t for t, name, _, _ in self._events if name == STOP_EVENT and t >= t0]
+        t_end = min(stops) if stops else np.iinfo(np.int64).max
 
         def seconds(ns) -> np.ndarray:
             return (np.asarray(ns, dtype=np.int64) - t0) / 1e9
 
+        def inside(t) -> bool:
+            return t0 <= t <= t_end
+
         series = {}
         for kind, rows in self._rows.items():
-            rows = sorted((r for r in rows if r[0] >= t0), key=lambda r: r[0])
+            rows = sorted((r for r in rows if inside(r[0])), key=lambda r: r[0])
             if rows:
                 series[kind] = Series(seconds([r[0] for r in rows]), np.array([r[1] for r in rows], dtype=float),
                                       _COLUMNS[kind])
 
         def notes(items) -> list[Note]:
             return [Note(float(seconds(t)), n, m, lv) for t, n, m, lv in sorted(items, key=lambda i: i[0])
-                    if t >= t0 and n != START_EVENT]
+                    if inside(t) and n not in (START_EVENT, STOP_EVENT)]
 
         names = [(max(t, t0), n) for i, (t, n) in enumerate(self._names)
                  if t >= t0 or i + 1 == len(self._names) or self._names[i + 1][0] > t0]
         return ExperimentData(
             t0=t0, series=series,
-            receive_times={k: np.sort(seconds([t for t in v if t >= t0])) for k, v in self._received.items()},
+            receive_times={k: np.sort(seconds([t for t in v if inside(t)])) for k, v in self._received.items()},
             reference_names=[(float(seconds(t)), n) for t, n in names],
             events=notes(self._events), diagnostics=notes(self._diagnostics),
             status_messages=notes(self._status),

@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from pamplate_bringup import experiment_config, graph
 from pamplate_bringup.experiment_config import runs_dir
-from pamplate_bringup.experiment_data import START_EVENT
+from pamplate_bringup.experiment_data import START_EVENT, STOP_EVENT
 from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
 from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
 from pamplate_bringup.scenario_runner import ScenarioRunner
@@ -166,6 +166,7 @@ class Launch:
             self._wait_until_up(runner, executor)
             if not self.stop_requested:
                 self._run_events(runner, executor)
+                runner.announce(STOP_EVENT, "experiment over: stopping the nodes")
         finally:
             if runner is not None:
                 runner.destroy_node()
