@@ -15,6 +15,7 @@ simulator:
     seed: -1                     # noise seed; -1 draws a fresh one
     initial_x: 0.0               # [m] ball position after start-up and sim/reset
     initial_y: 0.0               # [m]
+    paused: false                # time stands still (no steps, no messages) until set false; the launcher starts paused
     touchscreen:
       rate: 200.0                # [Hz] read cycles (X, then Y, then pressure)
       x_to_y_delay: 1.0e-3       # [s] X sample to Y sample

@@ -10,6 +10,8 @@ import pamplate_topics as topics
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from ros_processes import isolated_env, next_domain, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
@@ -283,3 +285,27 @@ def test_bad_parameter_stops_the_node_naming_it(tmp_path, parameter, words):
         stop(process)
     assert code != 0
     assert words in log.read_text(), log.read_text()
+
+
+def test_paused_time_stands_still_until_resumed(tmp_path):
+    """``paused`` (how the launcher starts it): no message and no simulated time pass;
+    resumed, simulated time goes on from 0 and real-time stamps are wall time again."""
+    domain, process, log = start_simulator(tmp_path, "paused:=true")
+    probe = Probe(domain)
+    try:
+        client = AsyncParameterClient(probe.node, "simulator")
+        assert client.wait_for_services(20), log.read_text()
+        probe.spin(1.5)
+        assert not probe.received["imu"] and not probe.received["touch"]
+        future = client.set_parameters([Parameter("paused", value=False)])
+        assert wait_for(future.done, 10, spin=probe.spin) and future.result().results[0].successful
+        resumed = probe.node.get_clock().now().nanoseconds * 1e-9
+        assert wait_for(lambda: len(probe.received["imu"]) > 20, 10, spin=probe.spin), log.read_text()
+        first = stamp(probe.received["imu"][0][1].header.stamp)
+        assert resumed - 0.1 < first < resumed + 0.1  # not 1.5 s in the past
+        states = [m for _, m in probe.received["state"]]
+        assert all(abs(m.x) < 1e-3 and abs(m.theta_x) < 1e-3 for m in states[:5])  # as it was at t = 0
+        assert "running from t = 0.000 s" in log.read_text()
+    finally:
+        probe.close()
+        assert stop(process) == 0, log.read_text()

@@ -35,6 +35,8 @@ from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
 from pamplate_bringup.scenario_runner import ScenarioRunner
 
 SETTLE = 1.0             # [s] the graph must look complete this long before t = 0
+SIMULATOR = "simulator"
+SIM_PAUSED = "paused"    # the simulator's parameter: the launcher starts it paused
 POLL = 0.02              # [s]
 
 
@@ -176,11 +178,22 @@ class Launch:
         names = [spec.name for spec in self.nodes]
         deadline = time.monotonic() + self.startup_timeout
         complete_since = None
+        resumed = None  # the future of un-pausing the simulator
         while not self.stop_requested:
             self._wait(executor, 0.1)
             missing = runner.missing_nodes(names)
             if not missing and "recorder" in names:
                 missing = [f"recorder subscription to {t}" for t in runner.unrecorded_topics()]
+            if not missing and self.scenario.mode == "sim":
+                # The simulator starts paused: discovery and the recorder's subscriptions
+                # are done before the ball needs balancing (a plant process stalled by
+                # them for 0.1-0.4 s lost it; docs/control.md, fail-safe).
+                if resumed is None:
+                    resumed = runner.set_parameters(SIMULATOR, {SIM_PAUSED: False})
+                if not resumed.done():
+                    missing = ["simulator running"]
+                elif resumed.exception() is not None or not resumed.result().results[0].successful:
+                    raise RunFailed(f"could not resume the simulator: {resumed.exception() or resumed.result()}")
             # The simulated ball lies on the plate from the start: wait for the closed loop.
             if not missing and self.scenario.mode == "sim" and "controller" in names and not runner.controller_active:
                 last = f"last status: {runner.controller_message!r}" if runner.controller_mode is not None \
@@ -237,7 +250,10 @@ def main(argv=None) -> int:
             if run_dir.exists() and any(run_dir.iterdir()):
                 raise ScenarioError(f"{run_dir} exists and is not empty; choose another --record directory")
             (run_dir / "logs").mkdir(parents=True, exist_ok=True)
-        nodes = graph.nodes(scenario.mode, port=args.port, parameters=scenario.parameters,
+        parameters = dict(scenario.parameters)
+        if scenario.mode == "sim":  # resumed by Launch once every node is up
+            parameters[SIMULATOR] = {**parameters.get(SIMULATOR, {}), SIM_PAUSED: True}
+        nodes = graph.nodes(scenario.mode, port=args.port, parameters=parameters,
                             record=run_dir / "bag" if run_dir else None,
                             experiment_config=run_dir / "experiment.yaml" if run_dir else None)
     except (ScenarioError, ValueError, PackageNotFoundError, OSError) as error:

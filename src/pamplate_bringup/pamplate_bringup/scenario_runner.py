@@ -93,17 +93,20 @@ class ScenarioRunner(Node):
             self._sim_clients[name] = self.create_client(srv_type, name)
         return self._sim_clients[name]
 
+    def set_parameters(self, node: str, values: dict):
+        """The future of setting ``values`` on ``node`` (RuntimeError if it has no parameter services)."""
+        if node not in self._parameter_clients:
+            self._parameter_clients[node] = AsyncParameterClient(self, node)
+        client = self._parameter_clients[node]
+        if not client.wait_for_services(SERVICE_WAIT):
+            raise RuntimeError(f"node {node!r} offers no parameter services")
+        return client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+
     def fire(self, event: Event) -> Pending:
         self._announce(event)
         if event.kind == "set_parameters":
-            node = event.arguments["node"]
-            if node not in self._parameter_clients:
-                self._parameter_clients[node] = AsyncParameterClient(self, node)
-            client = self._parameter_clients[node]
-            if not client.wait_for_services(SERVICE_WAIT):
-                raise RuntimeError(f"node {event.arguments['node']!r} offers no parameter services")
-            parameters = [Parameter(k, value=v) for k, v in event.arguments["parameters"].items()]
-            return Pending(event, client.set_parameters(parameters), _parameters_answer)
+            future = self.set_parameters(event.arguments["node"], event.arguments["parameters"])
+            return Pending(event, future, _parameters_answer)
         name, srv_type = {
             "place_ball": pamplate_topics.SIM_PLACE_BALL,
             "push": pamplate_topics.SIM_PUSH,

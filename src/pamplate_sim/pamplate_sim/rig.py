@@ -38,6 +38,10 @@ class SimulatorConfig:
     seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
     initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
     initial_y: float = field(metadata=doc("m", "ball y after start-up and sim/reset"))
+    paused: bool = field(
+        metadata=doc("-", "time stands still: nothing integrated or published (the launcher starts paused and "
+                     "resumes once every node is up, so start-up work never competes with the balancing)"),
+    )
 
     def __post_init__(self) -> None:
         check_values(

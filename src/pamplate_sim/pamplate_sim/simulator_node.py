@@ -72,6 +72,7 @@ class SimulatorNode(Node):
 
         self._wall_start = time.monotonic()
         self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: simulated t = 0 now
+        self._paused_since = self._wall_start if self.config.paused else None
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
@@ -80,19 +81,33 @@ class SimulatorNode(Node):
         self.get_logger().info(
             f"simulating at real_time_factor {self.config.real_time_factor}"
             + (", publishing /clock" if self.clock_pub else "")
+            + (", paused" if self.config.paused else "")
         )
 
     # Time ------------------------------------------------------------------------------
 
     def _wall_target(self) -> float:
-        return (time.monotonic() - self._wall_start) * self.config.real_time_factor
+        now = time.monotonic() if self._paused_since is None else self._paused_since
+        return (now - self._wall_start) * self.config.real_time_factor
+
+    def _set_paused(self, paused: bool) -> None:
+        if paused and self._paused_since is None:
+            self._paused_since = time.monotonic()
+        elif not paused and self._paused_since is not None:
+            # Simulated time goes on from where it stopped; real-time stamps stay wall time.
+            stood_still = time.monotonic() - self._paused_since
+            self._wall_start += stood_still
+            self._stamp_origin_ns += round(stood_still * 1e9)
+            self._paused_since = None
+        self.get_logger().info("paused" if paused else f"running from t = {self.rig.time:.3f} s")
 
     def _stamp(self, t: float) -> Time:
         ns = round(t * 1e9) + (0 if self.clock_pub else self._stamp_origin_ns)
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def _on_timer(self) -> None:
-        self._advance(self._wall_target())
+        if self._paused_since is None:
+            self._advance(self._wall_target())
 
     @property
     def runs_flat_out(self) -> bool:
@@ -101,7 +116,8 @@ class SimulatorNode(Node):
 
     def step(self) -> None:
         """Advance to the next sample instant (fast mode)."""
-        self._advance(self.rig.next_sample_time())
+        if self._paused_since is None:
+            self._advance(self.rig.next_sample_time())
 
     def _advance(self, t: float, integrate: bool = False) -> None:
         """Publish the samples due by ``t``; ``integrate`` also brings the plant to ``t``
@@ -187,7 +203,7 @@ class SimulatorNode(Node):
     # Inputs ----------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
-        if self.config.real_time_factor > 0:
+        if self.config.real_time_factor > 0 and self._paused_since is None:
             self._advance(self._wall_target(), integrate=True)  # the old command acted until now
         if not self.rig.command(np.array([msg.valve_x, msg.valve_y])):
             self.get_logger().warning(
@@ -205,6 +221,8 @@ class SimulatorNode(Node):
         return _answer(response, self.rig.reset(), "reset")
 
     def _on_config(self, config: SimulatorConfig) -> None:
+        if config.paused != self.config.paused:
+            self._set_paused(config.paused)
         self.config = config
         self.rig.config = config
 
