@@ -15,12 +15,20 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 
 _domains = itertools.count()
+
+#: For tests of the whole graph in real time on a shared 2-core VM. A plant process
+#: stalled for about 0.4 s or more loses the ball (docs/control.md, fail-safe); the
+#: simulator's paused start and 50 ms command hold made that rare (no rerun in the last
+#: clean CI runs), but the VM itself stalls now and then. A rerun tells that apart from
+#: a broken graph, which fails every time.
+real_time_graph = pytest.mark.flaky(reruns=2)
 
 
 def executable(package: str, name: str) -> Path:

@@ -5,11 +5,10 @@ from __future__ import annotations
 import json
 import subprocess
 
-import pytest
 import yaml
 from pamplate_bringup.experiments import summary_markdown, summary_row
 from pamplate_bringup.report import write_report
-from ros_processes import executable, isolated_env, start, stop, wait_for
+from ros_processes import executable, isolated_env, real_time_graph, start, stop, wait_for
 from test_report import synthetic_bag
 
 
@@ -38,10 +37,7 @@ def test_list_and_unknown_scenarios(tmp_path):
     assert unknown.returncode == 2 and "nosuch" in unknown.stderr
 
 
-# The whole graph in real time on 2 shared cores: a process starved for more than the
-# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
-# from a broken graph, which fails every time.
-@pytest.mark.flaky(reruns=2)
+@real_time_graph
 def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     scenarios = tmp_path / "batch.yaml"
     scenarios.write_text(yaml.safe_dump({"defaults": {"duration": 7.0}, "scenarios": {

@@ -21,7 +21,7 @@ import pytest
 import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
-from ros_processes import CONFIG, ROOT, alive, isolated_env, start, stop, wait_for
+from ros_processes import CONFIG, ROOT, alive, isolated_env, real_time_graph, start, stop, wait_for
 
 from pamplate_bringup import analysis
 
@@ -73,10 +73,7 @@ class LiveRecorder:
         return lambda msg: self.builder.add(name, msg, self.clock.now().nanoseconds)
 
 
-# The whole graph in real time on 2 shared cores: a process starved for more than the
-# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
-# from a broken graph, which fails every time.
-@pytest.mark.flaky(reruns=2)
+@real_time_graph
 def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     live = LiveRecorder(ros_node)
     run = tmp_path / "run"
@@ -159,10 +156,7 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     assert not [name for name, pid in pids.items() if alive(pid)], "processes left behind"
 
 
-# The whole graph in real time on 2 shared cores: a process starved for more than the
-# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
-# from a broken graph, which fails every time.
-@pytest.mark.flaky(reruns=2)
+@real_time_graph
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, signum):
     run = tmp_path / "run"
@@ -185,10 +179,7 @@ def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, 
     assert experiment["git"]["commit"] and "plant.yaml" in " ".join(experiment["nodes"]["controller"]["params_files"])
 
 
-# The whole graph in real time on 2 shared cores: a process starved for more than the
-# loop's ~25 ms delay margin loses the ball (docs/control.md). A rerun tells that apart
-# from a broken graph, which fails every time.
-@pytest.mark.flaky(reruns=2)
+@real_time_graph
 def test_the_readme_demo_command(ros_node, tmp_path):
     """scripts/demo.sh, shortened: stabilized, then the circle; says where the bag and report are."""
     env = isolated_env(ros_node.domain_id, PAMPLATE_RUNS=str(tmp_path))
