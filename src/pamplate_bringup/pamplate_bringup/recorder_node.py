@@ -133,8 +133,7 @@ class Recorder(Node):
 
 
 def main(args=None):
-    # Spun by rclpy's C++ EventsExecutor (pamplate_sim.node_runtime): a third of the default
-    # one's CPU per message, 8 % of a core instead of 24 % at the rig's 1,300 messages/s
-    # (bench/recorder_throughput.py). The bag is closed on the way out, not in a shutdown
-    # callback: those do not run on Ctrl-C.
+    # The EventsExecutor of node_runtime costs a third of the default one's CPU per message
+    # here (bench/recorder_throughput.py). The bag is closed on the way out, not in a
+    # shutdown callback: those do not run on Ctrl-C.
     run("recorder", Recorder, args, before_destroy=Recorder.close, start_errors=(ValueError, OSError, WriterError))

@@ -82,7 +82,7 @@ def run_rig(
     loops = [build_loop(params, config) for _ in range(n)]
     neutral = np.full((n, 2), params.valve_neutral_voltage)
     u = neutral.copy()
-    commanded_at = [0.0]  # [s] when the command in u arrived
+    commanded_at = 0.0  # [s] when the command in u arrived
     screen_period, imu_period = 1.0 / touchscreen.rate, 1.0 / imu.rate
     next_x, next_imu, next_control = 0.0, 0.0, control_phase
     in_flight: list[tuple[float, int, Callable[[], None]]] = []  # heap: (time, order, delivery)
@@ -97,8 +97,9 @@ def run_rig(
             action()
 
     def apply(command: np.ndarray) -> None:
+        nonlocal commanded_at
         u[...] = command
-        commanded_at[0] = plant.t
+        commanded_at = plant.t
 
     def feed_touch(x_time, y_time, reading):
         for i, loop in enumerate(loops):
@@ -118,7 +119,7 @@ def run_rig(
         t = min(next_x, next_y, next_imu, next_control, next_delivery)
         if t > end:
             break
-        expiry = commanded_at[0] + command_timeout
+        expiry = commanded_at + command_timeout
         if plant.t < expiry < t:
             plant.advance(u, expiry - plant.t)
         plant.advance(u if plant.t < expiry else neutral, max(0.0, t - plant.t))

@@ -36,9 +36,9 @@ def stop_requested() -> bool:
 
 
 def declare_realtime_priority(node, default: int) -> int:
-    """Declare ``realtime_priority``: SCHED_FIFO priority of the node's loop, 0 = normal."""
+    """Declare ``realtime_priority``: SCHED_FIFO priority of the node's threads, 0 = normal."""
     descriptor = ParameterDescriptor(
-        description="SCHED_FIFO priority (1-99) of the executor's threads, as ros2_control's thread_priority; "
+        description="SCHED_FIFO priority (1-99) of every thread of the node, as ros2_control's thread_priority; "
         "0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); without it: a warning",
         read_only=True,
         integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
