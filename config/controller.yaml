@@ -5,6 +5,10 @@ controller:
     # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
     # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
     realtime_priority: 50
+    # Longest CPU wake-up latency [s] while the node runs (Linux PM QoS, as cyclictest):
+    # 0 keeps idle CPUs polling, so timers fire on time; negative: no request. Needs root
+    # or write access to /dev/cpu_dma_latency, else a warning (docs/control.md).
+    cpu_wakeup_latency: 0.0
     rate: 200.0                  # [Hz] control loop; the LQR is designed for 1/rate
     feedforward: true            # reference state and input from the trajectory's derivatives
     # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are

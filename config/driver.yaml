@@ -6,6 +6,10 @@ driver:
     # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
     # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
     realtime_priority: 50
+    # Longest CPU wake-up latency [s] while the node runs (Linux PM QoS, as cyclictest):
+    # 0 keeps idle CPUs polling, so timers fire on time; negative: no request. Needs root
+    # or write access to /dev/cpu_dma_latency, else a warning (docs/control.md).
+    cpu_wakeup_latency: 0.0
     serial:
       port: /dev/ttyACM0           # [path] the Mega's USB serial (a udev symlink is best)
       baud: 250000                 # [bit/s] exact at 16 MHz (docs/protocol.md, baud budget)

@@ -9,6 +9,10 @@ simulator:
     # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
     # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).
     realtime_priority: 50
+    # Longest CPU wake-up latency [s] while the node runs (Linux PM QoS, as cyclictest):
+    # 0 keeps idle CPUs polling, so timers fire on time; negative: no request. Needs root
+    # or write access to /dev/cpu_dma_latency, else a warning (docs/control.md).
+    cpu_wakeup_latency: 0.0
     integration_step: 5.0e-3     # [s] largest RK4 step (at most 5 ms); the plant steps from event to event
     command_timeout: 0.05        # [s] a valve command is held this long, then valves neutral (as the driver's host watchdog)
     diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages

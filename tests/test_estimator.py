@@ -31,8 +31,7 @@ def test_time_varying_filter_converges_to_the_dlqe_steady_state():
     for _ in range(3000):
         kf.predict(T, u)
         before = kf.p
-        for name in ALL:
-            kf.update(name, 0.0, 0.0, [(T, u)])
+        kf.update([(name, 0.0, 0.0) for name in ALL], [(T, u)])
     np.testing.assert_allclose(np.diag(before), np.diag(prior), rtol=1e-5)
     # dlqe's L is the predictor gain A P C' (C P C' + R)^-1 of the joint update.
     c = np.array([kf.rows[n].c for n in ALL])
@@ -74,8 +73,8 @@ def simulate(kf, seconds, x0, ages=(0.0, 0.001, 0.0), drop=0.0, seed=3, trajecto
             back_phi, back_gamma = back[age]
             past = np.linalg.solve(back_phi, x - back_gamma @ u)
             names = (name,) if name != "gyro" else ("gyro_x", "gyro_y", "accel_x", "accel_y")
-            for n in names:
-                kf.update(n, kf.rows[n].c @ past + std[n] * rng.standard_normal(), age, [(T, u)])
+            samples = [(n, kf.rows[n].c @ past + std[n] * rng.standard_normal(), age) for n in names]
+            kf.update(samples, [(T, u)])
         errors.append(kf.x - x)
         states.append(x)
     return np.array(errors), np.array(states)
@@ -112,7 +111,7 @@ def test_a_late_sample_is_retrodicted():
 
 
 def _ignore_age(update):
-    return lambda name, value, age, u: update(name, value, 0.0, u)
+    return lambda samples, inputs: update([(name, value, 0.0) for name, value, _ in samples], inputs)
 
 
 def test_missing_samples_grow_the_covariance_and_the_filter_recovers():
@@ -130,8 +129,38 @@ def test_missing_samples_grow_the_covariance_and_the_filter_recovers():
 
 def test_reset_forgets_the_estimate():
     kf = estimator()
-    kf.update("touch_x", 0.1, 0.0, [(T, np.zeros(2))])
+    kf.update([("touch_x", 0.1, 0.0)], [(T, np.zeros(2))])
     assert kf.x[0] == pytest.approx(0.1, abs=1e-3)
     kf.reset()
     assert np.all(kf.x == 0)
     np.testing.assert_allclose(kf.p, CONFIG_DEFAULT.initial_covariance())
+
+
+def test_the_joint_update_equals_fusing_one_sample_at_a_time():
+    # Independent sensor noises: the joint update is the sequence of scalar updates.
+    joint, sequential = estimator(), estimator()
+    simulate(joint, 0.5, np.zeros(10))
+    simulate(sequential, 0.5, np.zeros(10))
+    before = joint.x
+    inputs = [(0.002, np.array([0.1, -0.2])), (T, np.array([0.3, 0.05]))]
+    samples = [("touch_x", 0.01, 0.003), ("touch_y", -0.02, 0.002)]
+    samples += [(n, v, 0.0046) for n, v in zip(ALL[2:], (0.1, -0.05, 0.3, 0.2), strict=True)]
+    joint.update(samples, inputs)
+    for sample in samples:
+        sequential.update([sample], inputs)
+    np.testing.assert_allclose(joint.x, sequential.x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(joint.p, sequential.p, rtol=1e-7, atol=1e-12 * np.abs(joint.p).max())
+    assert abs(joint.x[0] - before[0]) > 1e-3  # the samples did move the estimate
+
+
+def test_a_jumped_position_is_returned_and_nothing_is_fused():
+    kf = estimator()
+    simulate(kf, 1.0, np.zeros(10))
+    x, p = kf.x, kf.p
+    samples = [("touch_x", 0.05, 0.0), ("touch_y", 0.0, 0.0), ("gyro_x", 0.0, 0.0)]
+    assert kf.update(samples, [(T, np.zeros(2))], gate=(0.02, 10.0)) == [("touch_x", 0.05)]
+    np.testing.assert_array_equal(kf.x, x)
+    np.testing.assert_array_equal(kf.p, p)
+    # Within the absolute limit it is fused, however many sigmas off it is.
+    assert kf.update(samples, [(T, np.zeros(2))], gate=(0.06, 10.0)) == []
+    assert kf.x[0] > 0.01

@@ -1,20 +1,25 @@
-"""Nodes on the control path run SCHED_FIFO at ``realtime_priority`` when the system allows it.
+"""Nodes on the control path run SCHED_FIFO at ``realtime_priority`` and hold the CPUs'
+wake-up latency at ``cpu_wakeup_latency`` when the system allows it.
 
-Root (as on CI) or an RLIMIT_RTPRIO at least as high grants it: every thread of the
-process is SCHED_FIFO. Without the right the node says so and runs normally. 0 means
-normal scheduling, as does the simulator's flat-out mode (a loop that never blocks).
+Root (as on CI) or an RLIMIT_RTPRIO at least as high grants the priority: every thread
+of the process is SCHED_FIFO. Root or write access to /dev/cpu_dma_latency grants the
+latency request, held while the node runs. Without the right the node says so and runs
+normally. 0 (a negative latency) means no request, as does the simulator's flat-out mode
+(a loop that never blocks).
 """
 
 from __future__ import annotations
 
 import os
 import resource
+import struct
 from pathlib import Path
 
 import pytest
 from ros_processes import isolated_env, start, stop, wait_for
 
 PRIORITY = 50  # config/*.yaml
+PM_QOS = "/dev/cpu_dma_latency"
 
 
 def granted(priority: int) -> bool:
@@ -24,6 +29,18 @@ def granted(priority: int) -> bool:
 
 def policies(pid: int) -> set[int]:
     return {os.sched_getscheduler(int(tid)) for tid in os.listdir(f"/proc/{pid}/task")}
+
+
+def pm_qos_holders(pid: int) -> int:
+    """How many of the process's open files are PM QoS latency requests."""
+    fds = Path(f"/proc/{pid}/fd")
+    return sum(1 for fd in fds.iterdir() if os.path.realpath(fd) == PM_QOS)
+
+
+def wakeup_latency_in_force() -> int:
+    """[us] the kernel's current CPU latency limit, the smallest request held."""
+    with open(PM_QOS, "rb") as device:
+        return struct.unpack("i", device.read(4))[0]
 
 
 def _started(tmp_path: Path, package: str, executable: str, *args: str):
@@ -67,13 +84,47 @@ def test_normal_scheduling_when_off_or_flat_out(tmp_path, package, executable, a
         assert stop(process) == 0, log.read_text()
 
 
-def test_an_out_of_range_priority_is_refused_by_name(tmp_path):
+def test_the_wakeup_latency_request_is_held_while_the_node_runs(tmp_path):
+    before = wakeup_latency_in_force()
+    process, log = _started(tmp_path, "pamplate_control", "controller", "-p", "cpu_wakeup_latency:=0.000123")
+    try:
+        assert wait_for(lambda: "CPU wake-up latency held" in log.read_text() or "not granted (" in log.read_text(), 30)
+        if os.access(PM_QOS, os.W_OK):
+            assert "CPU wake-up latency held at 123 us" in log.read_text()
+            assert pm_qos_holders(process.pid) == 1
+            assert wakeup_latency_in_force() == min(before, 123)
+        else:
+            assert "cpu_wakeup_latency 0.000123 not granted" in log.read_text()
+            assert pm_qos_holders(process.pid) == 0
+    finally:
+        assert stop(process) == 0, log.read_text()
+    assert wakeup_latency_in_force() == before  # the request ended with the process
+
+
+@pytest.mark.parametrize(
+    "package, executable, args",
+    [
+        ("pamplate_control", "controller", ("-p", "cpu_wakeup_latency:=-1.0")),
+        ("pamplate_sim", "simulator", ("-p", "real_time_factor:=0.0")),
+    ],
+)
+def test_no_wakeup_latency_request_when_off_or_flat_out(tmp_path, package, executable, args):
+    process, log = _started(tmp_path, package, executable, *args)
+    try:
+        assert wait_for(lambda: "no CPU wake-up latency request" in log.read_text(), 30), log.read_text()
+        assert pm_qos_holders(process.pid) == 0
+    finally:
+        assert stop(process) == 0, log.read_text()
+
+
+@pytest.mark.parametrize("setting", ["realtime_priority:=120", "cpu_wakeup_latency:=5.0"])
+def test_an_out_of_range_setting_is_refused_by_name(tmp_path, setting):
     log = tmp_path / "controller.log"
-    process = start("pamplate_control", "controller", "--ros-args", "-p", "realtime_priority:=120",
-                    env=isolated_env(), log=log)
+    process = start("pamplate_control", "controller", "--ros-args", "-p", setting, env=isolated_env(), log=log)
     try:
         code = process.wait(timeout=60)
     finally:
         stop(process)
-    assert code != 0
-    assert "realtime_priority" in log.read_text(), log.read_text()
+    assert code == 2, log.read_text()
+    assert "controller: bad parameter: " in log.read_text(), log.read_text()
+    assert setting.split(":=")[0] in log.read_text(), log.read_text()

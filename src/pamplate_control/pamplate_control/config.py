@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pamplate_sim.config import NODE_PARAMETERS
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 
 from pamplate_control.control_loop import ControlLoop
@@ -31,8 +32,6 @@ SCALARS = {
     "rate": ("Hz", "control loop rate; the gains are designed for this period"),
     "feedforward": ("-", "add the reference state and input from the trajectory's derivatives"),
 }
-#: Parameters of the node's process, not of the control law (pamplate_sim.node_runtime).
-NODE_PARAMETERS = ("realtime_priority",)
 #: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
 WEIGHTS = {
     "lqr.q": (STATE_SIZE, "explicit LQR state weight Q: 10 diagonal or 100 row-major values (overrides bryson.*)"),

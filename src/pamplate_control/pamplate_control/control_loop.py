@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from itertools import groupby
 
 import numpy as np
 from pamplate_sim.plant import PlantParams
@@ -32,6 +31,12 @@ JUMP_SIGMAS = 10.0
 RESTART_FAULTS = failsafe.FAULT_BALL_LIFTED | failsafe.FAULT_NON_FINITE
 #: [s] longest sensor outage the estimate is carried through before it restarts.
 MAX_COAST = 0.5
+
+# The reference's Taylor series as a matrix: entry (k, j) is h^(j-k) / (j-k)! for j >= k.
+_row, _column = np.indices((ORDER + 1, ORDER + 1))
+_TAYLOR_ORDER = np.maximum(_column - _row, 0)
+_TAYLOR_FACTORIAL = np.array([[math.factorial(n) for n in row] for row in _TAYLOR_ORDER], dtype=float)
+_TAYLOR_UPPER = (_column >= _row).astype(float)
 
 
 @dataclass
@@ -149,27 +154,34 @@ class ControlLoop:
 
     def _fuse(self, now: float) -> str | None:
         """Fuse the pending samples; on a touchscreen jump restart the estimator and say why."""
+        samples = [
+            (name, value, max(0.0, now - stamp))
+            for pending in (self._touch.pending, self._imu.pending)
+            for stamp, name, value in pending
+            if now - stamp <= self.estimator.max_age
+        ]
+        self._touch.pending.clear()
+        self._imu.pending.clear()
+        if not samples:
+            return None
+        inputs = self._inputs_over(now, max(age for _, _, age in samples))
+        jumped = self.estimator.update(samples, inputs, (self.config.position_jump, JUMP_SIGMAS))
+        if not jumped:
+            return None
+        self.estimator.reset()
+        self.estimator.update(samples, inputs)
+        name, value = jumped[0]
+        return f"estimator restarted: the touchscreen {name[-1]} jumped to {value:.3f} m"
+
+    def _inputs_over(self, now: float, age: float) -> list[tuple[float, np.ndarray]]:
+        """The commands held over the last ``age`` seconds, newest first, as (duration, u)."""
         inputs, end = [], now
         for since, u in self._history:
             inputs.append((end - since, u))
             end = since
-        inputs = inputs or [(0.0, self._applied)]
-        gate = (self.config.position_jump, JUMP_SIGMAS)
-        jump = None
-        for samples in (self._touch, self._imu):
-            for stamp, group in groupby(samples.pending, key=lambda sample: sample[0]):
-                age = max(0.0, now - stamp)
-                if age > self.estimator.max_age:
-                    continue
-                values = [(name, value) for _, name, value in group]
-                touch = values[0][0].startswith("touch")
-                if None in self.estimator.update_group(values, age, inputs, gate if touch else None):
-                    name, value = values[0]
-                    jump = f"estimator restarted: the touchscreen {name[-1]} jumped to {value:.3f} m"
-                    self.estimator.reset()
-                    self.estimator.update_group(values, age, inputs)
-            samples.pending.clear()
-        return jump
+            if now - since >= age:
+                break
+        return inputs or [(0.0, self._applied)]
 
     def _reference_fresh(self, now: float) -> bool:
         return self._reference is None or now - self._reference[0] <= self.config.reference_timeout
@@ -183,12 +195,9 @@ class ControlLoop:
             held = np.zeros_like(d)
             held[0] = d[0]
             return held
-        h = max(0.0, now - stamp)
-        out = np.zeros_like(d)
-        for k in range(ORDER + 1):
-            for j in range(k, ORDER + 1):
-                out[k] += d[j] * h ** (j - k) / math.factorial(j - k)
-        return out
+        # derivative k at now: sum over j >= k of d[j] h^(j-k) / (j-k)!
+        terms = max(0.0, now - stamp) ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL
+        return (terms * _TAYLOR_UPPER) @ d
 
     def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.use_feedforward:

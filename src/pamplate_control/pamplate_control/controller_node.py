@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pamplate_topics as topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
+from pamplate_sim.node_runtime import declare_realtime_parameters, run
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -39,7 +39,7 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         self.plant = declare_plant_parameters(self, on_change=self._plant_changed)
         defaults = installed_defaults("controller", "controller.yaml")
-        declare_realtime_priority(self, defaults.pop(REALTIME_PRIORITY))
+        declare_realtime_parameters(self, defaults)
         declare(self, defaults, describe, optional_arrays=tuple(WEIGHTS))
         self._names = tuple(defaults) + tuple(n for n in WEIGHTS if n not in defaults)
         self.config = ControllerConfig.from_parameters(current(self, self._names))

@@ -2,11 +2,11 @@
 
 No ROS here. The filter runs on the controller's clock: :meth:`KalmanEstimator.predict`
 propagates mean and covariance over the elapsed period with the valve command that was
-actually applied (after saturation); each sensor sample then updates the estimate as a
-scalar measurement, one at a time (the sensor noises are independent, so this equals
-the joint update). The touchscreen's X and Y, and the IMU, carry their own sample
-instants: a sample taken ``age`` seconds before the filter time is compared with the
-state retrodicted to that instant,
+actually applied (after saturation); the samples received since then update the
+estimate together, in one joint update (one 6x6 solve: cheaper than six scalar
+updates, and the same result). The touchscreen's X and Y, and the IMU, carry their
+own sample instants: a sample taken ``age`` seconds before the filter time is compared
+with the state retrodicted to that instant,
 
     x(t - age) = Phi(-age) (x(t) - Gamma(age) u),
 
@@ -31,6 +31,8 @@ from scipy.linalg import expm
 
 #: Discretizations are cached per elapsed time rounded to this step [s].
 TIME_QUANTUM = 1e-4
+#: The measurements checked for jumps (``gate`` of :meth:`KalmanEstimator.update`).
+GATED = ("touch_x", "touch_y")
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,7 @@ class KalmanEstimator:
         self.a = np.asarray(a) / s[:, None] * s[None, :]
         self.b = np.asarray(b) / s[:, None]
         self._c = {name: m.c * s for name, m in self.rows.items()}
+        self._variance = {name: m.std**2 for name, m in self.rows.items()}
         n, m = self.b.shape
         self._density = np.diag(config.process_density() / s**2)
         self._augmented = np.zeros((n + m, n + m))
@@ -171,55 +174,63 @@ class KalmanEstimator:
 
     def update(
         self,
-        name: str,
-        value: float,
-        age: float,
+        samples: Sequence[tuple[str, float, float]],
         inputs: Sequence[tuple[float, np.ndarray]],
         gate: tuple[float, float] | None = None,
-    ) -> float | None:
-        """Fuse one sample taken ``age`` [s] before the filter time. Returns the innovation.
+    ) -> list[tuple[str, float]]:
+        """Fuse ``samples``, each (name, value, age [s] before the filter time), jointly.
 
         ``inputs``: the valve commands held over the recent past, newest first, as
         (duration [s], u [V off neutral]); the last one is taken to extend as far back
-        as needed. ``gate`` = (absolute, sigmas): a sample whose innovation exceeds both
-        the absolute limit and that many predicted standard deviations is not fused
-        (None is returned): the measurement jumped, the model cannot explain it.
+        as needed. ``gate`` = (absolute, sigmas), for the touchscreen: a position whose
+        innovation exceeds both the absolute limit and that many predicted standard
+        deviations jumped, the model cannot explain it. Then nothing is fused and the
+        (name, value) of the jumped samples are returned; else an empty list.
         """
-        return self.update_group(((name, value),), age, inputs, gate)[0]
+        by_age: dict[int, list[tuple[str, float]]] = {}
+        for name, value, age in samples:
+            by_age.setdefault(round(age / TIME_QUANTUM), []).append((name, value))
+        fused, rows, predicted = [], [], []
+        for steps, group in by_age.items():
+            # x(t - age) = Phi(-age) (x(t) - w): w is what the held commands did since.
+            phi_back = self._transition(steps)[2]
+            past = phi_back @ (self._x - self._forced_response(steps, inputs))
+            c = np.array([self._c[name] for name, _ in group])
+            rows.append(c @ phi_back)
+            predicted.append(c @ past)
+            fused += group
+        rows = np.vstack(rows)
+        innovation = np.array([value for _, value in fused]) - np.concatenate(predicted)
+        ph = self._p @ rows.T
+        covariance = rows @ ph + np.diag([self._variance[name] for name, _ in fused])
+        if gate is not None:
+            limit = np.maximum(gate[0], gate[1] * np.sqrt(np.diag(covariance)))
+            jumped = [
+                sample
+                for sample, off, lim in zip(fused, np.abs(innovation), limit, strict=True)
+                if sample[0] in GATED and off > lim
+            ]
+            if jumped:
+                return jumped
+        gain = np.linalg.solve(covariance, ph.T).T
+        self._x = self._x + gain @ innovation
+        p = self._p - gain @ ph.T
+        self._p = (p + p.T) / 2
+        return []
 
-    def update_group(
-        self,
-        samples: Sequence[tuple[str, float]],
-        age: float,
-        inputs: Sequence[tuple[float, np.ndarray]],
-        gate: tuple[float, float] | None = None,
-    ) -> list[float | None]:
-        """:meth:`update` for several (name, value) taken at the same instant (one retrodiction)."""
-        # x(t - age) = back @ x(t) - offset, undoing the held commands period by period.
-        back, offset = np.eye(STATE_SIZE), np.zeros(STATE_SIZE)
-        remaining = age
+    def _forced_response(self, steps: int, inputs) -> np.ndarray:
+        """The state change by now that the commands held over the last ``steps`` time
+        quanta caused."""
+        response, elapsed, remaining = np.zeros(STATE_SIZE), 0, steps
         for k, (duration, u) in enumerate(inputs):
-            step = remaining if k == len(inputs) - 1 else min(duration, remaining)
-            if step <= 0:
+            held = remaining if k == len(inputs) - 1 else min(round(duration / TIME_QUANTUM), remaining)
+            if held <= 0:
                 break
-            _, gamma, phi_back = self._transition(round(step / TIME_QUANTUM))
-            back, offset = phi_back @ back, phi_back @ (offset + gamma @ u)
-            remaining -= step
-        innovations = []
-        for name, value in samples:
-            c = self._c[name]
-            h = c @ back
-            innovation = value - (h @ self._x - c @ offset)
-            ph = self._p @ h
-            variance = h @ ph + self.rows[name].std ** 2
-            if gate is not None and abs(innovation) > max(gate[0], gate[1] * np.sqrt(variance)):
-                innovations.append(None)
-                continue
-            gain = ph / variance
-            self._x = self._x + gain * innovation
-            self._p = self._p - np.outer(gain, ph)
-            innovations.append(innovation)
-        return innovations
+            # held over [now - elapsed - held, now - elapsed], then carried on to now
+            change = self._transition(held)[1] @ u
+            response += change if elapsed == 0 else self._transition(elapsed)[0] @ change
+            elapsed, remaining = elapsed + held, remaining - held
+        return response
 
     def steady_state(self, period: float, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``control.dlqe`` at ``period`` with ``names`` all sampled each period: (gain L, prior P, poles)."""

@@ -14,7 +14,7 @@ import pamplate_topics as topics
 import rclpy
 from ament_index_python.packages import get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
+from pamplate_sim.node_runtime import declare_realtime_parameters, run
 from pamplate_sim.parameters import declare_dataclass_parameters, ros_parameters
 from rclpy.node import Node
 from rclpy.time import Time
@@ -38,7 +38,7 @@ class DriverNode(Node):
     def __init__(self) -> None:
         super().__init__("driver")
         defaults = ros_parameters(installed_driver_yaml(), "driver")
-        declare_realtime_priority(self, defaults[REALTIME_PRIORITY])
+        declare_realtime_parameters(self, defaults)
         link = declare_dataclass_parameters(self, "serial", LinkConfig, defaults["serial"],
                                             lambda c: self.bridge.link.reconfigure(c))
         commands = declare_dataclass_parameters(self, "commands", CommandConfig, defaults["commands"],

@@ -13,6 +13,10 @@ from typing import Any
 
 import numpy as np
 
+#: Parameters of a node's process (scheduling, CPU wake-up), not of what it computes:
+#: declared and applied by pamplate_sim.node_runtime, left out of the configs below.
+NODE_PARAMETERS = ("realtime_priority", "cpu_wakeup_latency")
+
 
 def doc(unit: str, description: str, read_only: bool = False) -> dict[str, Any]:
     """Field metadata; ``read_only`` parameters cannot change once the node runs."""

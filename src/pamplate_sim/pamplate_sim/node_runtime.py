@@ -1,18 +1,27 @@
 """Start-up, scheduling and spinning shared by the pamplate nodes (rclpy wiring only)."""
 
+import contextlib
 import os
 import signal
+import struct
 import sys
 import threading
 
 import rclpy
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
-#: The parameter of the nodes on the control path (simulator, driver, controller).
-REALTIME_PRIORITY = "realtime_priority"
+from pamplate_sim.config import NODE_PARAMETERS
+
+#: The real-time parameters of the nodes on the control path (simulator, driver, controller).
+REALTIME_PRIORITY, CPU_WAKEUP_LATENCY = NODE_PARAMETERS
+#: Linux PM QoS: a request (microseconds, s32) holds while the file stays open.
+PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+#: What rclpy raises for a value outside a declared parameter's range or type.
+BAD_DECLARATION = (InvalidParameterValueException, InvalidParameterTypeException)
 
 _stop = threading.Event()
 
@@ -35,15 +44,31 @@ def stop_requested() -> bool:
     return _stop.is_set()
 
 
-def declare_realtime_priority(node, default: int) -> int:
-    """Declare ``realtime_priority``: SCHED_FIFO priority of the node's threads, 0 = normal."""
-    descriptor = ParameterDescriptor(
-        description="SCHED_FIFO priority (1-99) of every thread of the node, as ros2_control's thread_priority; "
-        "0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); without it: a warning",
-        read_only=True,
-        integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
+def declare_realtime_parameters(node, defaults: dict) -> None:
+    """Declare ``realtime_priority`` and ``cpu_wakeup_latency``, taking their defaults out of
+    ``defaults`` (the node's YAML)."""
+    node.declare_parameter(
+        REALTIME_PRIORITY,
+        defaults.pop(REALTIME_PRIORITY),
+        ParameterDescriptor(
+            description="SCHED_FIFO priority (1-99) of every thread of the node, as ros2_control's "
+            "thread_priority; 0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); "
+            "without it: a warning",
+            read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
+        ),
     )
-    return node.declare_parameter(REALTIME_PRIORITY, default, descriptor).value
+    node.declare_parameter(
+        CPU_WAKEUP_LATENCY,
+        float(defaults.pop(CPU_WAKEUP_LATENCY)),
+        ParameterDescriptor(
+            description="[s] longest time an idle CPU may take to wake up while the node runs (Linux PM QoS, "
+            f"{PM_QOS_DEVICE}, as cyclictest does); 0 = idle CPUs poll instead of sleeping, negative = no "
+            "request. Needs write access to the device (docs/control.md); without it: a warning",
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=1.0)],
+        ),
+    )
 
 
 def use_realtime_priority(node, priority: int) -> None:
@@ -64,6 +89,32 @@ def use_realtime_priority(node, priority: int) -> None:
         )
         return
     node.get_logger().info(f"real-time scheduling: SCHED_FIFO priority {priority}")
+
+
+@contextlib.contextmanager
+def cpu_wakeup_latency(node, limit: float):
+    """Hold a PM QoS request for at most ``limit`` [s] of CPU wake-up latency while the block
+    runs. A sleeping CPU (a deep C-state, or a halted virtual CPU) takes up to
+    milliseconds to wake up and comes back with cold caches: the timer fires late and
+    the callback runs slow. The kernel drops the request when the file is closed, also
+    when the process dies.
+    """
+    if limit < 0:
+        node.get_logger().info(f"no CPU wake-up latency request ({CPU_WAKEUP_LATENCY} {limit:g})")
+        yield
+        return
+    try:
+        device = os.open(PM_QOS_DEVICE, os.O_WRONLY)
+    except OSError as error:
+        node.get_logger().warning(f"{CPU_WAKEUP_LATENCY} {limit:g} not granted ({error.strerror}): kernel default")
+        yield
+        return
+    try:
+        os.write(device, struct.pack("i", round(limit * 1e6)))
+        node.get_logger().info(f"CPU wake-up latency held at {limit * 1e6:.0f} us")
+        yield
+    finally:
+        os.close(device)
 
 
 def spin(node, step=None) -> None:
@@ -91,27 +142,33 @@ def spin(node, step=None) -> None:
 def run(name: str, make_node, args=None, before_destroy=None, step=None, start_errors=(ValueError,)) -> None:
     """The ``main`` of a node: init, build, spin until a signal, clean up.
 
-    A ``start_errors`` exception while building (a ValueError is a bad parameter) is
-    said with the node's name, exit 2.
+    A ``start_errors`` exception while building (a ValueError is a bad parameter), or
+    a value outside its parameter's declared range or type, is said with the node's
+    name, exit 2.
     ``before_destroy(node)`` runs before the node is destroyed, the context still valid
     unless something else shut it down (a safe state: neutral valves). ``step(node)``
     returns what :func:`spin` runs between polls, or None. A node that declared
-    ``realtime_priority`` runs at it.
+    the real-time parameters runs with them, unless it never blocks.
     """
     init_with_python_signals(args)
     try:
         node = make_node()
-    except start_errors as error:
-        reason = "bad parameter" if isinstance(error, ValueError) else "cannot start"
+    except (*start_errors, *BAD_DECLARATION) as error:
+        reason = "bad parameter" if isinstance(error, (ValueError, *BAD_DECLARATION)) else "cannot start"
         print(f"{name}: {reason}: {error}", file=sys.stderr)
         rclpy.try_shutdown()
         sys.exit(2)
     between_polls = None if step is None else step(node)
+    latency = contextlib.nullcontext()
     if node.has_parameter(REALTIME_PRIORITY):
-        # A loop that never blocks (between_polls) must not run above everything else.
+        # A loop that never blocks (between_polls) must not run above everything else,
+        # and does not need woken CPUs.
         use_realtime_priority(node, 0 if between_polls else node.get_parameter(REALTIME_PRIORITY).value)
+        limit = -1.0 if between_polls else node.get_parameter(CPU_WAKEUP_LATENCY).value
+        latency = cpu_wakeup_latency(node, limit)
     try:
-        spin(node, between_polls)
+        with latency:
+            spin(node, between_polls)
     except ExternalShutdownException:
         pass
     finally:

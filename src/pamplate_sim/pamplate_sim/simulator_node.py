@@ -22,7 +22,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
-from pamplate_sim.node_runtime import REALTIME_PRIORITY, declare_realtime_priority, run
+from pamplate_sim.node_runtime import declare_realtime_parameters, run
 from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -37,7 +37,7 @@ class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__("simulator")
         defaults = ros_parameters(installed_config("simulator.yaml"), "simulator")
-        declare_realtime_priority(self, defaults.pop(REALTIME_PRIORITY))
+        declare_realtime_parameters(self, defaults)
         own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
         self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config)
         params = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(p))
