@@ -130,6 +130,12 @@ def machine_floor(seconds: float = 10.0, period: float = 0.005) -> dict:
             "wake-up lateness max [ms]": float(late.max())}
 
 
+def stolen_cpu_time() -> float:
+    """[s] CPU time the hypervisor gave to others while this VM wanted it (all CPUs, since boot)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+
+
 def node_timing(seconds: float, domain: int) -> dict:
     """Start simulator and controller (real time), collect the controller's own timing report."""
     import pamplate_topics as topics
@@ -163,9 +169,11 @@ def node_timing(seconds: float, domain: int) -> dict:
         while not stamps and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         stamps.clear()
+        stolen = stolen_cpu_time()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
+        stolen = stolen_cpu_time() - stolen
     finally:
         for p in processes:
             os.killpg(p.pid, signal.SIGINT)
@@ -186,6 +194,7 @@ def node_timing(seconds: float, domain: int) -> dict:
         "commands seen": len(stamps),
         "controller mode at the end": report.get("message", "no report"),
         "load average (1 min)": os.getloadavg()[0],
+        "CPU time stolen by the hypervisor [ms/s]": stolen / seconds * 1e3,
     }
 
 
