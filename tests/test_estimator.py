@@ -164,3 +164,9 @@ def test_a_jumped_position_is_returned_and_nothing_is_fused():
     # Within the absolute limit it is fused, however many sigmas off it is.
     assert kf.update(samples, [(T, np.zeros(2))], gate=(0.06, 10.0)) == []
     assert kf.x[0] > 0.01
+
+
+def test_a_sample_older_than_max_age_is_refused():
+    kf = estimator()
+    with pytest.raises(ValueError, match="older than max_age"):
+        kf.update([("touch_x", 0.0, 0.2)], [(T, np.zeros(2))])

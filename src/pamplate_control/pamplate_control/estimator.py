@@ -128,9 +128,14 @@ class KalmanEstimator:
         self._noise = lru_cache(maxsize=4096)(self._compute_noise)
         # Every sample age and every period up to max_age: no expm while running (one
         # costs about a millisecond, the whole control period's budget).
-        for steps in range(round(max_age / TIME_QUANTUM) + 1):
+        max_steps = round(max_age / TIME_QUANTUM)
+        for steps in range(max_steps + 1):
             self._transition(steps)
             self._noise(steps)
+        # Each measurement's row on the state at every age: c Phi(-age), (steps, names, 10).
+        self._names = {name: i for i, name in enumerate(self._c)}
+        c = np.array(list(self._c.values()))
+        self._retrodicted_rows = np.array([c @ self._transition(k)[2] for k in range(max_steps + 1)])
         self.reset()
 
     @property
@@ -187,28 +192,22 @@ class KalmanEstimator:
         deviations jumped, the model cannot explain it. Then nothing is fused and the
         (name, value) of the jumped samples are returned; else an empty list.
         """
-        by_age: dict[int, list[tuple[str, float]]] = {}
-        for name, value, age in samples:
-            by_age.setdefault(round(age / TIME_QUANTUM), []).append((name, value))
-        fused, rows, predicted = [], [], []
-        for steps, group in by_age.items():
-            # x(t - age) = Phi(-age) (x(t) - w): w is what the held commands did since.
-            phi_back = self._transition(steps)[2]
-            past = phi_back @ (self._x - self._forced_response(steps, inputs))
-            c = np.array([self._c[name] for name, _ in group])
-            rows.append(c @ phi_back)
-            predicted.append(c @ past)
-            fused += group
-        rows = np.vstack(rows)
-        innovation = np.array([value for _, value in fused]) - np.concatenate(predicted)
+        steps = [round(age / TIME_QUANTUM) for _, _, age in samples]
+        if max(steps) >= len(self._retrodicted_rows):
+            raise ValueError(f"a sample older than max_age ({self.max_age} s) cannot be fused")
+        rows = self._retrodicted_rows[steps, [self._names[name] for name, _, _ in samples]]
+        # x(t - age) = Phi(-age) (x(t) - w): w is what the held commands did since.
+        forced = {k: self._forced_response(k, inputs) for k in set(steps)}
+        before = self._x - np.array([forced[k] for k in steps])
+        innovation = np.array([value for _, value, _ in samples]) - np.einsum("ij,ij->i", rows, before)
         ph = self._p @ rows.T
-        covariance = rows @ ph + np.diag([self._variance[name] for name, _ in fused])
+        covariance = rows @ ph + np.diag([self._variance[name] for name, _, _ in samples])
         if gate is not None:
             limit = np.maximum(gate[0], gate[1] * np.sqrt(np.diag(covariance)))
             jumped = [
-                sample
-                for sample, off, lim in zip(fused, np.abs(innovation), limit, strict=True)
-                if sample[0] in GATED and off > lim
+                (name, value)
+                for (name, value, _), off, lim in zip(samples, np.abs(innovation), limit, strict=True)
+                if name in GATED and off > lim
             ]
             if jumped:
                 return jumped
