@@ -125,6 +125,10 @@ def executable(package: str, name: str) -> str:
     return str(Path(get_package_prefix(package)) / "lib" / package / name)
 
 
+#: The driver's DiagnosticStatus name (pamplate_driver.driver_node).
+DRIVER_DIAGNOSTICS = "pamplate_driver: arduino link"
+
+
 def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float = 8.0) -> dict:
     """Controller -> driver -> emulated Arduino -> driver -> controller; the ball put down at ``place``."""
     touch, modes, diagnostics = [], [], []
@@ -159,10 +163,13 @@ def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float 
             process.wait(10)
     after = [(t - placed, m) for t, m in touch if t > placed]
     error = [math.hypot(m.x, m.y) if m.touching else math.inf for _, m in after]
-    within = next((t for (t, _), e in zip(after, error, strict=True) if e < 0.005), math.nan)
+    outside = [t for (t, _), e in zip(after, error, strict=True) if e >= 0.005]
     last = [e for (t, _), e in zip(after, error, strict=True) if t > seconds - 3.0]
-    values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values} if diagnostics else {}
-    return {"within": within, "rms": math.sqrt(sum(e * e for e in last) / len(last)), "max": max(last),
+    # /diagnostics carries the controller's report too: the driver's is the one with the link
+    driver = [s for msg in diagnostics for s in msg.status if s.name == DRIVER_DIAGNOSTICS]
+    values = {kv.key: kv.value for kv in driver[-1].values} if driver else {}
+    return {"settling": outside[-1] if outside else math.nan, "displaced": max(error, default=math.nan),
+            "rms": math.sqrt(sum(e * e for e in last) / len(last)), "max": max(last),
             "on_plate": all(m.touching for _, m in after), "overruns": values.get("firmware loop overruns", "?")}
 
 
@@ -219,7 +226,8 @@ def main() -> None:
     print()
     print("| closed loop through the driver (ball put down at 30, -20 mm) | |")
     print("| --- | --- |")
-    print(f"| time to within 5 mm of the centre [s] | {loop['within']:.2f} |")
+    print(f"| largest distance from the centre seen [mm] | {loop['displaced'] * 1e3:.1f} |")
+    print(f"| settling to 5 mm of the centre (last time outside) [s] | {loop['settling']:.2f} |")
     print(f"| distance from the centre, last 3 s: RMS / max [mm] | {loop['rms'] * 1e3:.2f} / {loop['max'] * 1e3:.2f} |")
     print(f"| ball stayed on the plate | {'yes' if loop['on_plate'] else 'no'} |")
     print(f"| emulator cycles late by more than a period | {loop['overruns']} |")

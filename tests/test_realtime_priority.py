@@ -85,11 +85,12 @@ def test_normal_scheduling_when_off_or_flat_out(tmp_path, package, executable, a
 
 
 def test_the_wakeup_latency_request_is_held_while_the_node_runs(tmp_path):
-    before = wakeup_latency_in_force()
+    granted = os.access(PM_QOS, os.W_OK)
+    before = wakeup_latency_in_force() if granted else None
     process, log = _started(tmp_path, "pamplate_control", "controller", "-p", "cpu_wakeup_latency:=0.000123")
     try:
         assert wait_for(lambda: "CPU wake-up latency held" in log.read_text() or "not granted (" in log.read_text(), 30)
-        if os.access(PM_QOS, os.W_OK):
+        if granted:
             assert "CPU wake-up latency held at 123 us" in log.read_text()
             assert pm_qos_holders(process.pid) == 1
             assert wakeup_latency_in_force() == min(before, 123)
@@ -98,7 +99,8 @@ def test_the_wakeup_latency_request_is_held_while_the_node_runs(tmp_path):
             assert pm_qos_holders(process.pid) == 0
     finally:
         assert stop(process) == 0, log.read_text()
-    assert wakeup_latency_in_force() == before  # the request ended with the process
+    if granted:
+        assert wakeup_latency_in_force() == before  # the request ended with the process
 
 
 @pytest.mark.parametrize(
@@ -128,3 +130,34 @@ def test_an_out_of_range_setting_is_refused_by_name(tmp_path, setting):
     assert code == 2, log.read_text()
     assert "controller: bad parameter: " in log.read_text(), log.read_text()
     assert setting.split(":=")[0] in log.read_text(), log.read_text()
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, line):
+        self.lines.append(line)
+
+    warning = info
+
+
+class _LoggingNode:
+    """Just what the scheduling helpers use of a node: its logger."""
+
+    def __init__(self):
+        self.logger = _Logger()
+
+    def get_logger(self):
+        return self.logger
+
+
+def test_without_the_device_the_node_says_so_and_runs_on(monkeypatch):
+    from pamplate_sim import node_runtime
+
+    monkeypatch.setattr(node_runtime, "PM_QOS_DEVICE", str(Path("/nonexistent") / "cpu_dma_latency"))
+    node, ran = _LoggingNode(), False
+    with node_runtime.cpu_wakeup_latency(node, 0.0):
+        ran = True
+    assert ran
+    assert node.logger.lines == ["cpu_wakeup_latency 0 not granted (No such file or directory): kernel default"]
