@@ -68,17 +68,20 @@ def test_the_configured_priority_is_used_when_granted(tmp_path, package, executa
         assert stop(process) == 0, log.read_text()
 
 
+FLAT_OUT = "never blocks: normal scheduling, no CPU wake-up latency request"
+
+
 @pytest.mark.parametrize(
-    "package, executable, args",
+    "package, executable, args, said",
     [
-        ("pamplate_control", "controller", ("-p", "realtime_priority:=0")),
-        ("pamplate_sim", "simulator", ("-p", "real_time_factor:=0.0")),  # flat out: never blocks
+        ("pamplate_control", "controller", ("-p", "realtime_priority:=0"), "normal scheduling (realtime_priority 0)"),
+        ("pamplate_sim", "simulator", ("-p", "real_time_factor:=0.0"), FLAT_OUT),  # as fast as possible
     ],
 )
-def test_normal_scheduling_when_off_or_flat_out(tmp_path, package, executable, args):
+def test_normal_scheduling_when_off_or_flat_out(tmp_path, package, executable, args, said):
     process, log = _started(tmp_path, package, executable, *args)
     try:
-        assert wait_for(lambda: "normal scheduling (realtime_priority 0)" in log.read_text(), 30), log.read_text()
+        assert wait_for(lambda: said in log.read_text(), 30), log.read_text()
         assert policies(process.pid) == {os.SCHED_OTHER}
     finally:
         assert stop(process) == 0, log.read_text()
@@ -104,16 +107,17 @@ def test_the_wakeup_latency_request_is_held_while_the_node_runs(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "package, executable, args",
+    "package, executable, args, said",
     [
-        ("pamplate_control", "controller", ("-p", "cpu_wakeup_latency:=-1.0")),
-        ("pamplate_sim", "simulator", ("-p", "real_time_factor:=0.0")),
+        ("pamplate_control", "controller", ("-p", "cpu_wakeup_latency:=-1.0"),
+         "no CPU wake-up latency request (cpu_wakeup_latency -1)"),
+        ("pamplate_sim", "simulator", ("-p", "real_time_factor:=0.0"), FLAT_OUT),
     ],
 )
-def test_no_wakeup_latency_request_when_off_or_flat_out(tmp_path, package, executable, args):
+def test_no_wakeup_latency_request_when_off_or_flat_out(tmp_path, package, executable, args, said):
     process, log = _started(tmp_path, package, executable, *args)
     try:
-        assert wait_for(lambda: "no CPU wake-up latency request" in log.read_text(), 30), log.read_text()
+        assert wait_for(lambda: said in log.read_text(), 30), log.read_text()
         assert pm_qos_holders(process.pid) == 0
     finally:
         assert stop(process) == 0, log.read_text()

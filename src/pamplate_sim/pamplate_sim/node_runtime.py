@@ -161,11 +161,12 @@ def run(name: str, make_node, args=None, before_destroy=None, step=None, start_e
     between_polls = None if step is None else step(node)
     latency = contextlib.nullcontext()
     if node.has_parameter(REALTIME_PRIORITY):
-        # A loop that never blocks (between_polls) must not run above everything else,
-        # and does not need woken CPUs.
-        use_realtime_priority(node, 0 if between_polls else node.get_parameter(REALTIME_PRIORITY).value)
-        limit = -1.0 if between_polls else node.get_parameter(CPU_WAKEUP_LATENCY).value
-        latency = cpu_wakeup_latency(node, limit)
+        if between_polls:
+            # A loop that never blocks must not run above everything else, nor keep CPUs awake.
+            node.get_logger().info("never blocks: normal scheduling, no CPU wake-up latency request")
+        else:
+            use_realtime_priority(node, node.get_parameter(REALTIME_PRIORITY).value)
+            latency = cpu_wakeup_latency(node, node.get_parameter(CPU_WAKEUP_LATENCY).value)
     try:
         with latency:
             spin(node, between_polls)
