@@ -27,16 +27,18 @@ controller:
     #   r: [0.25, 0.25]
     estimator:
       touch_position: 5.0e-4     # [m] touchscreen noise per sample (1 ADC count = 0.35 mm)
-      gyro_rate: 2.0e-3          # [rad/s] gyro noise per sample, residual bias included
+      gyro_rate: 2.0e-3          # [rad/s] gyro noise per sample (the bias is estimated)
       accelerometer: 0.05        # [m/s^2] accelerometer noise per sample
       ball_acceleration: 0.2     # [m/s^2/sqrt(Hz)] unmodelled ball acceleration
       plate_angular_acceleration: 0.5  # [rad/s^2/sqrt(Hz)] unmodelled plate torque
       pressure_rate: 3.0e+3      # [Pa/s/sqrt(Hz)] unmodelled valve/muscle dynamics
+      gyro_bias_drift: 3.0e-4    # [rad/s/sqrt(s)] gyro bias random walk: 0.4 deg/s (1 sigma) in 10 min
       initial_position: 0.2      # [m] std of the estimate at a (re)start
       initial_velocity: 0.5      # [m/s]
       initial_angle: 0.1         # [rad]
       initial_angular_rate: 1.0  # [rad/s]
       initial_pressure_difference: 1.0e+5  # [Pa]
+      initial_gyro_bias: 0.02    # [rad/s] std of the gyro bias at the first start (1.1 deg/s)
       imu_delay: 0.0038          # [s] MPU6050 DLPF at 42 Hz: 1/(2 pi 42 Hz)
     failsafe:
       touchscreen_timeout: 0.1   # [s] 20 touchscreen cycles; the estimate coasts through shorter gaps

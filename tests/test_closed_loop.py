@@ -116,3 +116,15 @@ def test_a_stalled_plant_process_is_ridden_out():
     stalled = (run.t > 1.65) & (run.t < 1.7)
     assert np.all(run.modes[stalled] == MODE_FAILSAFE)  # stale sensors: neutral valves
     assert np.all(run.modes[run.t > 2.5] == MODE_ACTIVE)
+
+
+def test_a_stale_gyro_calibration_leaves_no_ball_offset():
+    # 2 deg/s of gyro bias (the sensor warmed up since its calibration): taken as plate
+    # rate, it left the ball about 9 mm off centre before the bias was estimated.
+    bias = np.deg2rad(2.0)
+    imu = replace(IMU, gyro_bias=(bias, -bias, 0.0))
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, imu, offset(0.1, 0.0), 6.0, seed=1)
+    assert not run.left_plate.any()
+    late = run.t >= 4.0
+    assert error(run)[late, 0].mean() < 0.001
+    np.testing.assert_allclose(run.gyro_biases[-1, 0], (bias, -bias), rtol=0.1)

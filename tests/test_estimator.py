@@ -9,6 +9,7 @@ from pamplate_control.lqr import discretize
 from pamplate_control.trajectories import Circle
 from pamplate_sim.plant import linear_model, load_plant_params
 from ros_processes import CONFIG
+from scipy.linalg import block_diag
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 CONFIG_DEFAULT = load_controller_config(CONFIG / "controller.yaml").estimator
@@ -28,7 +29,7 @@ def test_time_varying_filter_converges_to_the_dlqe_steady_state():
     gain, prior, poles = kf.steady_state(T, ALL)
     assert np.all(np.abs(poles) < 1.0)
     u = np.zeros(2)
-    for _ in range(3000):
+    for _ in range(6000):  # the gyro biases settle slowest
         kf.predict(T, u)
         before = kf.p
         kf.update([(name, 0.0, 0.0) for name in ALL], [(T, u)])
@@ -36,7 +37,7 @@ def test_time_varying_filter_converges_to_the_dlqe_steady_state():
     # dlqe's L is the predictor gain A P C' (C P C' + R)^-1 of the joint update.
     c = np.array([kf.rows[n].c for n in ALL])
     r = np.diag([kf.rows[n].std ** 2 for n in ALL])
-    phi, _ = discretize(A, B, T)
+    phi = block_diag(discretize(A, B, T)[0], np.eye(2))  # the gyro biases stay put
     joint = phi @ before @ c.T @ np.linalg.inv(c @ before @ c.T + r)
     np.testing.assert_allclose(joint, gain, rtol=1e-4, atol=1e-6 * np.abs(gain).max())
 
@@ -49,11 +50,11 @@ def test_measurement_rows_follow_the_imu_axes():
     assert rows["touch_y"].c[2] == 1.0
 
 
-def simulate(kf, seconds, x0, ages=(0.0, 0.001, 0.0), drop=0.0, seed=3, trajectory=None):
+def simulate(kf, seconds, x0, ages=(0.0, 0.001, 0.0), drop=0.0, seed=3, trajectory=None, gyro_bias=(0.0, 0.0)):
     """Linear plant, stabilized by LQR on the true state, following ``trajectory`` if given.
 
-    Samples are taken with the given ages (touch x, touch y, IMU); returns the estimate
-    errors and the true states.
+    Samples are taken with the given ages (touch x, touch y, IMU), the gyro's with
+    ``gyro_bias`` [rad/s] added; returns the estimate errors and the true states.
     """
     rng = np.random.default_rng(seed)
     phi, gamma = discretize(A, B, T)
@@ -71,7 +72,7 @@ def simulate(kf, seconds, x0, ages=(0.0, 0.001, 0.0), drop=0.0, seed=3, trajecto
                 continue
             # The state "age" seconds ago, from the exact continuous model with u held.
             back_phi, back_gamma = back[age]
-            past = np.linalg.solve(back_phi, x - back_gamma @ u)
+            past = np.concatenate([np.linalg.solve(back_phi, x - back_gamma @ u), gyro_bias])
             names = (name,) if name != "gyro" else ("gyro_x", "gyro_y", "accel_x", "accel_y")
             samples = [(n, kf.rows[n].c @ past + std[n] * rng.standard_normal(), age) for n in names]
             kf.update(samples, [(T, u)])
@@ -170,3 +171,25 @@ def test_a_sample_older_than_max_age_is_refused():
     kf = estimator()
     with pytest.raises(ValueError, match="older than max_age"):
         kf.update([("touch_x", 0.0, 0.2)], [(T, np.zeros(2))])
+
+
+def test_the_gyro_bias_is_learnt_and_leaves_the_plate_rate_unbiased():
+    bias = np.array([0.02, -0.015])  # [rad/s] about 1 deg/s, left after a calibration gone stale
+    kf = estimator()
+    errors, _ = simulate(kf, 8.0, np.zeros(10), gyro_bias=bias)
+    np.testing.assert_allclose(kf.gyro_bias, bias, atol=0.1 * np.abs(bias).max())
+    late = errors[len(errors) // 2 :]
+    for i in (5, 7):  # plate rates: their mean error is what an unestimated bias would leave
+        assert abs(late[:, i].mean()) < 0.1 * np.abs(bias).max(), (i, late[:, i].mean())
+    assert np.sqrt(np.mean(late[:, 0] ** 2)) < 1e-3
+
+
+def test_a_restart_keeps_the_gyro_bias_learnt():
+    kf = estimator()
+    simulate(kf, 4.0, np.zeros(10), gyro_bias=(0.02, -0.015))
+    learnt, variance = kf.gyro_bias, np.diag(kf.p)[10:]
+    kf.reset()
+    np.testing.assert_array_equal(kf.gyro_bias, learnt)
+    np.testing.assert_allclose(np.diag(kf.p)[10:], variance)
+    np.testing.assert_array_equal(kf.x, np.zeros(10))
+    np.testing.assert_allclose(kf.p[:10, :10], CONFIG_DEFAULT.initial_covariance()[:10, :10])

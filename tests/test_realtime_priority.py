@@ -16,10 +16,16 @@ import struct
 from pathlib import Path
 
 import pytest
-from ros_processes import isolated_env, start, stop, wait_for
+import yaml
+from ros_processes import CONFIG, isolated_env, start, stop, wait_for
 
-PRIORITY = 50  # config/*.yaml
 PM_QOS = "/dev/cpu_dma_latency"
+
+
+def configured_priority(executable: str) -> int:
+    """``realtime_priority`` of config/<executable>.yaml."""
+    values = yaml.safe_load((CONFIG / f"{executable}.yaml").read_text())
+    return values[executable]["ros__parameters"]["realtime_priority"]
 
 
 def granted(priority: int) -> bool:
@@ -54,13 +60,14 @@ def _started(tmp_path: Path, package: str, executable: str, *args: str):
 
 @pytest.mark.parametrize("package, executable", [("pamplate_control", "controller"), ("pamplate_sim", "simulator")])
 def test_the_configured_priority_is_used_when_granted(tmp_path, package, executable):
+    priority = configured_priority(executable)
     process, log = _started(tmp_path, package, executable)
     try:
         assert wait_for(lambda: "real-time scheduling" in log.read_text() or "not granted" in log.read_text(), 30)
-        if granted(PRIORITY):
-            assert f"SCHED_FIFO priority {PRIORITY}" in log.read_text()
+        if granted(priority):
+            assert f"SCHED_FIFO priority {priority}" in log.read_text()
             assert policies(process.pid) == {os.SCHED_FIFO}
-            assert os.sched_getparam(process.pid).sched_priority == PRIORITY
+            assert os.sched_getparam(process.pid).sched_priority == priority
         else:
             assert "not granted" in log.read_text()
             assert policies(process.pid) == {os.SCHED_OTHER}

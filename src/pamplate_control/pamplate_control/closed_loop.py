@@ -33,6 +33,7 @@ class RigRun:
     t: np.ndarray  # (K,) [s]
     states: np.ndarray  # (K, N, 10)
     estimates: np.ndarray  # (K, N, 10), NaN while the estimator is reset
+    gyro_biases: np.ndarray  # (K, N, 2) [rad/s] the estimator's gyro bias (angular_velocity.x, .y)
     references: np.ndarray  # (K, N, 2) [m] reference ball position
     voltages: np.ndarray  # (K, N, 2) [V]
     modes: np.ndarray  # (K, N) int
@@ -111,7 +112,7 @@ def run_rig(
 
     pending_x: tuple[float, np.ndarray] | None = None
     last_imu: float | None = None
-    log: dict[str, list] = {k: [] for k in ("t", "s", "e", "r", "v", "m", "f", "c")}
+    log: dict[str, list] = {k: [] for k in ("t", "s", "e", "b", "r", "v", "m", "f", "c")}
     end = duration + control_phase
     while True:
         next_y = pending_x[0] + touchscreen.x_to_y_delay if pending_x else np.inf
@@ -149,6 +150,7 @@ def run_rig(
                 row["c"].append(time.perf_counter() - started)
                 commanded[i] = command.voltage
                 row["e"].append(command.estimate if command.estimate is not None else np.full(10, np.nan))
+                row["b"].append(loop.estimator.gyro_bias)
                 row["r"].append(trajectories[i].sample(t)[0])
                 row["v"].append(command.voltage)
                 row["m"].append(command.mode)
@@ -163,6 +165,7 @@ def run_rig(
         t=np.array(log["t"]),
         states=np.array(log["s"]),
         estimates=np.array(log["e"]),
+        gyro_biases=np.array(log["b"]),
         references=np.array(log["r"]),
         voltages=np.array(log["v"]),
         modes=np.array(log["m"]),

@@ -184,9 +184,12 @@ class ControllerNode(Node):
         status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
         status.message = "active" if healthy else (last.message if last is not None else "not started")
         status.values = [KeyValue(key=f"{k} [ms]", value=f"{v * 1e3:.4f}") for k, v in summary.items()]
+        bias = self.loop.estimator.gyro_bias
         status.values += [
             KeyValue(key="rate [Hz]", value=f"{self.config.rate:g}"),
             KeyValue(key="commands sent", value=str(self._sequence)),
+            KeyValue(key="gyro bias estimate x [rad/s]", value=f"{bias[0]:.5f}"),
+            KeyValue(key="gyro bias estimate y [rad/s]", value=f"{bias[1]:.5f}"),
         ]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

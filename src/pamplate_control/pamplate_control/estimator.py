@@ -1,4 +1,5 @@
-"""Kalman filter for the 10-element plant state from asynchronous sensor samples.
+"""Kalman filter for the 10-element plant state and the gyro's two biases, from
+asynchronous sensor samples.
 
 No ROS here. The filter runs on the controller's clock: :meth:`KalmanEstimator.predict`
 propagates mean and covariance over the elapsed period with the valve command that was
@@ -33,6 +34,9 @@ from scipy.linalg import expm
 TIME_QUANTUM = 1e-4
 #: The measurements checked for jumps (``gate`` of :meth:`KalmanEstimator.update`).
 GATED = ("touch_x", "touch_y")
+#: The filter's state: the plant's 10, then the gyro's bias along angular_velocity.x and .y.
+GYRO_BIAS = (STATE_SIZE, STATE_SIZE + 1)
+FILTER_SIZE = STATE_SIZE + len(GYRO_BIAS)
 
 
 @dataclass(frozen=True)
@@ -40,16 +44,18 @@ class EstimatorConfig:
     """Noise model of the filter (standard deviations and densities) and the IMU's lag."""
 
     touch_position: float = documented("m", "touchscreen position noise per sample (std)")
-    gyro_rate: float = documented("rad/s", "gyro noise per sample (std), bias included")
+    gyro_rate: float = documented("rad/s", "gyro noise per sample (std); the bias is estimated")
     accelerometer: float = documented("m/s^2", "accelerometer noise per sample (std), vibration included")
     ball_acceleration: float = documented("m/s^2/sqrt(Hz)", "unmodelled ball acceleration (friction, bumps), density")
     plate_angular_acceleration: float = documented("rad/s^2/sqrt(Hz)", "unmodelled plate torque, density")
     pressure_rate: float = documented("Pa/s/sqrt(Hz)", "unmodelled valve and muscle dynamics, density")
+    gyro_bias_drift: float = documented("rad/s/sqrt(s)", "random walk of the gyro bias (temperature drift), density")
     initial_position: float = documented("m", "std of the ball position when the filter (re)starts")
     initial_velocity: float = documented("m/s", "std of the ball velocity when the filter (re)starts")
     initial_angle: float = documented("rad", "std of the plate angle when the filter (re)starts")
     initial_angular_rate: float = documented("rad/s", "std of the plate rate when the filter (re)starts")
     initial_pressure_difference: float = documented("Pa", "std of the pressure difference when the filter (re)starts")
+    initial_gyro_bias: float = documented("rad/s", "std of the gyro bias when the filter first starts")
     imu_delay: float = documented("s", "IMU low-pass delay, added to each IMU sample's age, 1/(2 pi f_c)")
 
     def __post_init__(self) -> None:
@@ -59,14 +65,16 @@ class EstimatorConfig:
                 raise ValueError(f"estimator.{name} must be {'positive' if positive else '>= 0'}, got {value}")
 
     def process_density(self) -> np.ndarray:
-        """Diagonal spectral density of the continuous process noise, in state order."""
+        """Diagonal spectral density of the continuous process noise, in filter state order."""
         ball, plate, pressure = self.ball_acceleration**2, self.plate_angular_acceleration**2, self.pressure_rate**2
-        return np.array([0.0, ball, 0.0, ball, 0.0, plate, 0.0, plate, pressure, pressure])
+        bias = self.gyro_bias_drift**2
+        return np.array([0.0, ball, 0.0, ball, 0.0, plate, 0.0, plate, pressure, pressure, bias, bias])
 
     def initial_covariance(self) -> np.ndarray:
         axis = (self.initial_position, self.initial_velocity)
         plate = (self.initial_angle, self.initial_angular_rate)
-        std = np.array([*axis, *axis, *plate, *plate, *(self.initial_pressure_difference,) * 2])
+        std = np.array([*axis, *axis, *plate, *plate, *(self.initial_pressure_difference,) * 2,
+                        *(self.initial_gyro_bias,) * 2])
         return np.diag(std**2)
 
 
@@ -80,10 +88,10 @@ class Measurement:
 
 
 def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measurement]:
-    """The rig's sensors as rows on the state (REP-103 IMU axes, plate frame)."""
+    """The rig's sensors as rows on the filter state (REP-103 IMU axes, plate frame)."""
 
     def row(entries: dict[int, float]) -> np.ndarray:
-        c = np.zeros(STATE_SIZE)
+        c = np.zeros(FILTER_SIZE)
         for index, value in entries.items():
             c[index] = value
         return c
@@ -93,9 +101,9 @@ def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measureme
         for m in (
             Measurement("touch_x", row({0: 1.0}), config.touch_position),
             Measurement("touch_y", row({2: 1.0}), config.touch_position),
-            # angular_velocity.x = theta_y_dot, angular_velocity.y = -theta_x_dot
-            Measurement("gyro_x", row({7: 1.0}), config.gyro_rate),
-            Measurement("gyro_y", row({5: -1.0}), config.gyro_rate),
+            # angular_velocity.x = theta_y_dot + bias_x, angular_velocity.y = -theta_x_dot + bias_y
+            Measurement("gyro_x", row({7: 1.0, GYRO_BIAS[0]: 1.0}), config.gyro_rate),
+            Measurement("gyro_y", row({5: -1.0, GYRO_BIAS[1]: 1.0}), config.gyro_rate),
             # specific force on the tilted plate: a_x = g sin(theta_x), a_y = g sin(theta_y)
             Measurement("accel_x", row({4: gravity}), config.accelerometer),
             Measurement("accel_y", row({6: gravity}), config.accelerometer),
@@ -104,11 +112,12 @@ def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measureme
 
 
 class KalmanEstimator:
-    """Time-varying Kalman filter on the continuous linear model (A, B).
+    """Time-varying Kalman filter on the continuous linear model (A, B), its state
+    extended by the gyro's two biases (random walks, seen by the gyro rows only).
 
     Internally the state is scaled by the initial standard deviations (metres next to
     pascals would put 14 decades between covariance entries and break the update
-    numerically); :attr:`x` and :attr:`p` are in SI units.
+    numerically); :attr:`x`, :attr:`gyro_bias` and :attr:`p` are in SI units.
     """
 
     def __init__(self, a: np.ndarray, b: np.ndarray, config: EstimatorConfig, gravity: float, max_age: float):
@@ -116,8 +125,9 @@ class KalmanEstimator:
         self.rows = measurements(config, gravity)
         self._scale = np.sqrt(np.diag(config.initial_covariance()))
         s = self._scale
-        self.a = np.asarray(a) / s[:, None] * s[None, :]
-        self.b = np.asarray(b) / s[:, None]
+        self.a, self.b = np.zeros((FILTER_SIZE, FILTER_SIZE)), np.zeros((FILTER_SIZE, np.shape(b)[1]))
+        self.a[:STATE_SIZE, :STATE_SIZE], self.b[:STATE_SIZE] = a, b  # the biases stay put
+        self.a, self.b = self.a / s[:, None] * s[None, :], self.b / s[:, None]
         self._c = {name: m.c * s for name, m in self.rows.items()}
         self._variance = {name: m.std**2 for name, m in self.rows.items()}
         n, m = self.b.shape
@@ -132,37 +142,47 @@ class KalmanEstimator:
         for steps in range(max_steps + 1):
             self._transition(steps)
             self._noise(steps)
-        # Each measurement's row on the state at every age: c Phi(-age), (steps, names, 10).
+        # Each measurement's row on the state at every age: c Phi(-age), (steps, names, 12).
         self._names = {name: i for i, name in enumerate(self._c)}
         c = np.array(list(self._c.values()))
         self._retrodicted_rows = np.array([c @ self._transition(k)[2] for k in range(max_steps + 1)])
-        self.reset()
+        self._x, self._p = np.zeros(FILTER_SIZE), np.eye(FILTER_SIZE)
 
     @property
     def x(self) -> np.ndarray:
-        """State estimate (10,) in SI units."""
-        return self._x * self._scale
+        """Plant state estimate (10,) in SI units."""
+        return self._x[:STATE_SIZE] * self._scale[:STATE_SIZE]
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        """[rad/s] estimated bias of the gyro's angular_velocity.x and .y (2,)."""
+        return self._x[list(GYRO_BIAS)] * self._scale[list(GYRO_BIAS)]
 
     @property
     def p(self) -> np.ndarray:
-        """Covariance of the estimate (10, 10) in SI units."""
+        """Covariance (12, 12) in SI units: the plant state, then the two gyro biases."""
         return self._p * np.outer(self._scale, self._scale)
 
     def reset(self) -> None:
-        """Forget the estimate: mean zero, the configured initial covariance."""
-        self._x = np.zeros(STATE_SIZE)
-        self._p = np.eye(STATE_SIZE)
+        """Forget the plant state: mean zero, the configured initial covariance. The gyro
+        bias learnt so far stays, with its variance (it belongs to the sensor, not to the
+        ball), unless it is not finite any more."""
+        bias = list(GYRO_BIAS)
+        kept, variance = self._x[bias], self._p[np.ix_(bias, bias)]
+        self._x, self._p = np.zeros(FILTER_SIZE), np.eye(FILTER_SIZE)
+        if np.all(np.isfinite(kept)) and np.all(np.isfinite(variance)):
+            self._x[bias], self._p[np.ix_(bias, bias)] = kept, variance
 
     def _compute_transition(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Phi(dt), Gamma(dt) and Phi(-dt) for dt = steps * TIME_QUANTUM."""
-        n = STATE_SIZE
+        n = FILTER_SIZE
         both = expm(self._augmented * steps * TIME_QUANTUM)
         phi, gamma = both[:n, :n], both[:n, n:]
         return phi, gamma, np.linalg.inv(phi)
 
     def _compute_noise(self, steps: int) -> np.ndarray:
         """Process covariance Qd(dt) (Van Loan) for dt = steps * TIME_QUANTUM."""
-        n = STATE_SIZE
+        n = FILTER_SIZE
         van_loan = np.zeros((2 * n, 2 * n))
         van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -self.a, self._density, self.a.T
         blocks = expm(van_loan * steps * TIME_QUANTUM)
@@ -220,7 +240,7 @@ class KalmanEstimator:
     def _forced_response(self, steps: int, inputs) -> np.ndarray:
         """The state change by now that the commands held over the last ``steps`` time
         quanta caused."""
-        response, elapsed, remaining = np.zeros(STATE_SIZE), 0, steps
+        response, elapsed, remaining = np.zeros(FILTER_SIZE), 0, steps
         for k, (duration, u) in enumerate(inputs):
             held = remaining if k == len(inputs) - 1 else min(round(duration / TIME_QUANTUM), remaining)
             if held <= 0:
@@ -237,6 +257,6 @@ class KalmanEstimator:
         phi, q = self._transition(steps)[0], self._noise(steps)
         c = np.array([self._c[n] for n in names])
         r = np.diag([self.rows[n].std ** 2 for n in names])
-        gain, prior, poles = control.dlqe(phi, np.eye(STATE_SIZE), c, q, r)
+        gain, prior, poles = control.dlqe(phi, np.eye(FILTER_SIZE), c, q, r)
         s = self._scale
         return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)
