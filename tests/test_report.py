@@ -257,3 +257,26 @@ def test_a_bag_without_the_needed_topics_gives_a_clear_error(tmp_path):
     empty.close()
     with pytest.raises(ReportError, match="no messages"):
         write_report(tmp_path / "empty", tmp_path / "report2")
+
+
+def test_a_run_whose_ball_never_touched_still_gets_its_report(tmp_path):
+    # On the rig (no ground truth) a ball lost before the experiment's start leaves only
+    # touchscreen samples with touching false: no settling, no tracking, but no crash.
+    store = typestore_with([("pamplate_msgs", share("pamplate_msgs") / "msg")])
+    writer = BagWriter(tmp_path / "bag", store)
+    connections = {name: writer.add_topic(name, type_name(t.type), [offered_qos(t.qos)]) for name, t in TOPICS.items()}
+    builder = ExperimentBuilder()
+    for topic, msg, ns in synthetic_messages():
+        if topic == "/state/true":
+            continue
+        if topic == "/touchscreen":
+            msg.touching = False
+        builder.add(topic, msg, ns)
+        writer.write(connections[topic], ns, serialize_message(msg))
+    writer.close()
+    result = analysis.metrics(builder.build())
+    assert result["position_source"] == "touchscreen"
+    assert result["settling"] == {} and result["tracking"] == {}
+    assert result["duration_s"] == pytest.approx(END, abs=0.02)
+    written = write_report(tmp_path / "bag", tmp_path / "report")
+    assert written.markdown.exists() and written.metrics["settling"] == {}

@@ -215,7 +215,9 @@ def estimation_error(data: ExperimentData) -> dict[str, float]:
 def metrics(data: ExperimentData, options: Options = Options()) -> dict:
     source, t_ball, _ = ball_position(data)
     t, error = tracking_error(data)
-    t_end = float(max(t_ball[-1], data.series["reference"].t[-1]))
+    # A run whose ball never touched (lost before the start) still gets its report.
+    ends = [times[-1] for times in (t_ball, data.series["reference"].t) if len(times)]
+    t_end = float(max(ends, default=0.0))
     phase_list = []
     for phase in phases(data, t_end):
         inside = (t >= phase.start) & (t < phase.end)

@@ -37,7 +37,8 @@ def _path(ax, data: ExperimentData, plate: tuple[float, float] | None) -> None:
     ref = data.series["reference"]
     ax.plot(ref["x"] * 1e3, ref["y"] * 1e3, "--", color="tab:red", label="reference")
     ax.plot(xy[:, 0] * 1e3, xy[:, 1] * 1e3, color="tab:blue", linewidth=1, label=f"ball ({source})")
-    ax.plot(xy[0, 0] * 1e3, xy[0, 1] * 1e3, "o", color="tab:blue", markersize=4)
+    if len(xy):  # the start marker; a ball that never touched has no path
+        ax.plot(xy[0, 0] * 1e3, xy[0, 1] * 1e3, "o", color="tab:blue", markersize=4)
     if plate:
         w, l_ = plate[0] * 500, plate[1] * 500
         ax.plot([-w, w, w, -w, -w], [-l_, -l_, l_, l_, -l_], color="0.3", linewidth=1, label="plate edge")
