@@ -256,7 +256,7 @@ class KalmanEstimator:
         steps = round(period / TIME_QUANTUM)
         phi, q = self._transition(steps)[0], self._noise(steps)
         c = np.array([self._c[n] for n in names])
-        r = np.diag([self.rows[n].std ** 2 for n in names])
+        r = np.diag([self._variance[n] for n in names])
         gain, prior, poles = control.dlqe(phi, np.eye(FILTER_SIZE), c, q, r)
         s = self._scale
         return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)
