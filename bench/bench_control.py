@@ -41,6 +41,7 @@ REPORTED = {
     "compute max": "compute_max",
     "compute CPU median": "cpu_median",
     "compute CPU p99": "cpu_p99",
+    "compute CPU max": "cpu_max",
     "period median": "period_median",
     "period p99": "period_p99",
     "period max": "period_max",

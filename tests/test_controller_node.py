@@ -3,10 +3,11 @@
 import subprocess
 
 import numpy as np
+import pamplate_topics as topics
 import pytest
-from pamplate_control.controller_node import ControllerNode
+from pamplate_control.controller_node import DIAGNOSTICS_PERIOD, ControllerNode
 from rclpy.parameter import Parameter
-from ros_processes import executable, isolated_env, node_in_own_context
+from ros_processes import executable, isolated_env, node_in_own_context, wait_for
 
 
 @pytest.fixture
@@ -48,6 +49,27 @@ def test_rate_change_redesigns_for_the_new_period(node):
     assert result.successful, result.reason
     assert node.loop.design.period == pytest.approx(0.01)
     assert node._timer.timer_period_ns == 10_000_000  # the timer follows the new rate
+
+
+def test_diagnostics_come_from_a_tick_after_its_command_once_a_period(node, ros_node):
+    """A timer of their own, due together with a tick, sometimes ran first and made it late."""
+    assert [t.timer_period_ns for t in node.timers] == [5_000_000]  # the control timer only
+    received = []
+    ros_node.create_subscription(
+        topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, received.append, topics.DIAGNOSTICS.qos
+    )
+    assert wait_for(lambda: node._diagnostics.get_subscription_count() > 0, 30)
+
+    def sent_counts() -> list[str]:
+        ros_node.spin_for(0.5)  # the controller itself is not spun: only these ticks run
+        return [{kv.key: kv.value for kv in m.status[0].values}["commands sent"] for m in received]
+
+    node._tick()
+    node._tick()
+    assert sent_counts() == ["1"]  # after the first tick's command, not before
+    node._diagnostics_due -= DIAGNOSTICS_PERIOD  # one period later
+    node._tick()
+    assert sent_counts() == ["1", "3"]
 
 
 def test_bad_start_up_value_stops_the_node_naming_it(ros_domain):

@@ -10,6 +10,7 @@ normally. 0 (a negative latency) means no request, as does the simulator's flat-
 
 from __future__ import annotations
 
+import gc
 import os
 import resource
 import struct
@@ -71,6 +72,7 @@ def test_the_configured_priority_is_used_when_granted(tmp_path, package, executa
         else:
             assert "not granted" in log.read_text()
             assert policies(process.pid) == {os.SCHED_OTHER}
+        assert "start-up objects kept out of garbage collection" in log.read_text()
     finally:
         assert stop(process) == 0, log.read_text()
 
@@ -172,3 +174,17 @@ def test_without_the_device_the_node_says_so_and_runs_on(monkeypatch):
         ran = True
     assert ran
     assert node.logger.lines == ["cpu_wakeup_latency 0 not granted (No such file or directory): kernel default"]
+
+
+def test_start_up_objects_are_kept_out_of_garbage_collection():
+    from pamplate_sim.node_runtime import keep_startup_objects_out_of_gc
+
+    node = _LoggingNode()
+    try:
+        keep_startup_objects_out_of_gc(node)
+        frozen = gc.get_freeze_count()
+        assert frozen > 10_000  # this process's modules, classes, functions
+        assert len(gc.get_objects()) < frozen / 100  # what a full pass still looks at
+        assert node.logger.lines == [f"{frozen} start-up objects kept out of garbage collection"]
+    finally:
+        gc.unfreeze()

@@ -69,7 +69,7 @@ class ControllerNode(Node):
         self._last = None
         self.timing = LoopTiming()
         self._timer = self.create_timer(self.config.period, self._tick)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._diagnostics_due = 0.0
         poles = np.abs(self.loop.design.closed_loop_poles).max()
         self.get_logger().info(f"LQR at {self.config.rate:g} Hz, closed-loop |z| max {poles:.4f}")
 
@@ -162,6 +162,11 @@ class ControllerNode(Node):
             self._estimate.publish(estimate)
         self._last = command
         self.timing.record(started, time.perf_counter(), time.thread_time() - cpu_started)
+        # In the slack after this period's command: a timer of its own, due at the same
+        # instant as a tick, ran first in some runs and started that tick 0.8-1 ms late.
+        if started >= self._diagnostics_due:
+            self._diagnostics_due = started + DIAGNOSTICS_PERIOD
+            self._publish_diagnostics()
 
     def _publish_valves(self, voltage, stamp) -> None:
         msg = ValveCommand(valve_x=float(voltage[0]), valve_y=float(voltage[1]), sequence=self._sequence)

@@ -1,6 +1,7 @@
 """Start-up, scheduling and spinning shared by the pamplate nodes (rclpy wiring only)."""
 
 import contextlib
+import gc
 import os
 import signal
 import struct
@@ -117,6 +118,16 @@ def cpu_wakeup_latency(node, limit: float):
         os.close(device)
 
 
+def keep_startup_objects_out_of_gc(node) -> None:
+    """Move everything built so far (modules, the node, its designs) out of the garbage
+    collector's reach. A full pass over them took 33 ms in the controller (131 000
+    objects): six missed periods whenever Python decided to run one; now it only looks at
+    what was made since."""
+    gc.collect()
+    gc.freeze()
+    node.get_logger().info(f"{gc.get_freeze_count()} start-up objects kept out of garbage collection")
+
+
 def spin(node, step=None) -> None:
     """Spin ``node`` until a signal (or shutdown); ``step()``, if given, runs between polls.
 
@@ -147,8 +158,9 @@ def run(name: str, make_node, args=None, before_destroy=None, step=None, start_e
     name, exit 2.
     ``before_destroy(node)`` runs before the node is destroyed, the context still valid
     unless something else shut it down (a safe state: neutral valves). ``step(node)``
-    returns what :func:`spin` runs between polls, or None. A node that declared
-    the real-time parameters runs with them, unless it never blocks.
+    returns what :func:`spin` runs between polls, or None. The objects of the start-up
+    are frozen out of garbage collection. A node that declared the real-time parameters
+    runs with them, unless it never blocks.
     """
     init_with_python_signals(args)
     try:
@@ -159,6 +171,7 @@ def run(name: str, make_node, args=None, before_destroy=None, step=None, start_e
         rclpy.try_shutdown()
         sys.exit(2)
     between_polls = None if step is None else step(node)
+    keep_startup_objects_out_of_gc(node)
     latency = contextlib.nullcontext()
     if node.has_parameter(REALTIME_PRIORITY):
         if between_polls:
