@@ -1,5 +1,6 @@
 """Nodes on the control path run SCHED_FIFO at ``realtime_priority`` and hold the CPUs'
-wake-up latency at ``cpu_wakeup_latency`` when the system allows it.
+wake-up latency at ``cpu_wakeup_latency`` when the system allows it; every node keeps
+its start-up objects out of garbage collection.
 
 Root (as on CI) or an RLIMIT_RTPRIO at least as high grants the priority: every thread
 of the process is SCHED_FIFO. Root or write access to /dev/cpu_dma_latency grants the
