@@ -28,6 +28,7 @@ from pathlib import Path
 import pamplate_topics as topics
 import rclpy
 from ament_index_python.packages import get_package_prefix
+from pamplate_driver.driver_node import DIAGNOSTICS_NAME
 
 from pamplate_driver import protocol as p
 
@@ -125,10 +126,6 @@ def executable(package: str, name: str) -> str:
     return str(Path(get_package_prefix(package)) / "lib" / package / name)
 
 
-#: The driver's DiagnosticStatus name (pamplate_driver.driver_node).
-DRIVER_DIAGNOSTICS = "pamplate_driver: arduino link"
-
-
 def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float = 8.0) -> dict:
     """Controller -> driver -> emulated Arduino -> driver -> controller; the ball put down at ``place``."""
     touch, modes, diagnostics = [], [], []
@@ -166,7 +163,7 @@ def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float 
     outside = [t for (t, _), e in zip(after, error, strict=True) if e >= 0.005]
     last = [e for (t, _), e in zip(after, error, strict=True) if t > seconds - 3.0]
     # /diagnostics carries the controller's report too: the driver's is the one with the link
-    driver = [s for msg in diagnostics for s in msg.status if s.name == DRIVER_DIAGNOSTICS]
+    driver = [s for msg in diagnostics for s in msg.status if s.name == DIAGNOSTICS_NAME]
     values = {kv.key: kv.value for kv in driver[-1].values} if driver else {}
     return {"settling": outside[-1] if outside else math.nan, "displaced": max(error, default=math.nan),
             "rms": math.sqrt(sum(e * e for e in last) / len(last)), "max": max(last),

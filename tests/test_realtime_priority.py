@@ -5,8 +5,8 @@ its start-up objects out of garbage collection.
 Root (as on CI) or an RLIMIT_RTPRIO at least as high grants the priority: every thread
 of the process is SCHED_FIFO. Root or write access to /dev/cpu_dma_latency grants the
 latency request, held while the node runs. Without the right the node says so and runs
-normally. 0 (a negative latency) means no request, as does the simulator's flat-out mode
-(a loop that never blocks).
+normally. Priority 0 means normal scheduling and a negative latency no request; the
+simulator's flat-out mode (a loop that never blocks) uses neither.
 """
 
 from __future__ import annotations

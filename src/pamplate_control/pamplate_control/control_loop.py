@@ -232,6 +232,6 @@ class ControlLoop:
             mode=mode,
             faults=faults,
             message=message,
-            estimate=None if x_ref is None else self.estimator.x.copy(),
+            estimate=None if x_ref is None else self.estimator.x,  # a fresh array
             reference_state=x_ref,
         )

@@ -28,6 +28,7 @@ from pamplate_msgs.msg import Touchscreen, ValveCommand
 
 WATCHDOG_PERIOD = 0.01  # [s] host watchdog check
 DIAGNOSTICS_PERIOD = 1.0  # [s]
+DIAGNOSTICS_NAME = "pamplate_driver: arduino link"
 
 
 def installed_driver_yaml() -> Path:
@@ -103,7 +104,7 @@ class DriverNode(Node):
 
     def publish_diagnostics(self) -> None:
         report = self.bridge.diagnostics()
-        status = DiagnosticStatus(level=bytes([report.level]), name="pamplate_driver: arduino link",
+        status = DiagnosticStatus(level=bytes([report.level]), name=DIAGNOSTICS_NAME,
                                   message=report.message, hardware_id=self.bridge.link.config.port,
                                   values=[KeyValue(key=k, value=v) for k, v in report.values])
         msg = DiagnosticArray(status=[status])
