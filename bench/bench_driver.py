@@ -137,7 +137,7 @@ def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float 
                              topics.DIAGNOSTICS.qos)
     link = tmp / "ttyLOOP"
     quiet = {"env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
-    emulator = subprocess.Popen([executable("pamplate_driver", "emulated_arduino"), "--link", str(link),
+    emulator = subprocess.Popen([executable("pamplate_sim", "emulated_arduino"), "--link", str(link),
                                  "--seed", "7"], stdin=subprocess.PIPE, text=True, **quiet)
     processes = [emulator]
     try:

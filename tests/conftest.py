@@ -14,6 +14,16 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
 
 
+@pytest.fixture(autouse=True)
+def _release_test_domains():
+    """The domains a test took are free again once its processes are stopped."""
+    from ros_processes import held_domains, release_domains_since
+
+    mark = held_domains()
+    yield
+    release_domains_since(mark)
+
+
 @pytest.fixture
 def ros_domain():
     """A fresh ROS domain id for one test's graph of processes."""

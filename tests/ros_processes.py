@@ -8,10 +8,12 @@ installable from PyPI), so a test that passes here also passes for ``ros2 run``.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import itertools
 import os
 import signal
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 
 _domains = itertools.count()
+_held: list = []  # lock files of the domains handed out, oldest first
+DOMAINS = 101
 
 #: For tests of the whole graph in real time on a shared 2-core VM. A plant process
 #: stalled for about 0.4 s or more loses the ball (docs/control.md, fail-safe); the
@@ -50,9 +54,35 @@ def isolated_env(domain_id: int | None = None, **extra: str) -> dict[str, str]:
 
 
 def next_domain() -> int:
-    """A domain id per test graph: the session's base, counted up, within 1..100."""
+    """A domain id per test graph that no other test run on this machine holds.
+
+    Counted up from the session's ``ROS_DOMAIN_ID`` within 1..101 (above 101, DDS ports
+    reach Linux's ephemeral range), skipping ids whose lock file another process holds:
+    two test runs at once (CI beside a developer's run) never share a graph. The lock is
+    held until :func:`release_domains_since` (the end of the test) or the process exits.
+    """
     base = int(os.environ.get("ROS_DOMAIN_ID", "1"))
-    return (base - 1 + next(_domains)) % 100 + 1
+    for _ in range(DOMAINS):
+        domain = (base - 1 + next(_domains)) % DOMAINS + 1
+        lock = open(Path(tempfile.gettempdir()) / f"pamplate-ros-domain-{domain}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        _held.append(lock)
+        return domain
+    raise RuntimeError(f"all ROS domains 1..{DOMAINS} are held by other test runs")
+
+
+def held_domains() -> int:
+    return len(_held)
+
+
+def release_domains_since(mark: int) -> None:
+    """Release the domains handed out after ``held_domains()`` was ``mark``."""
+    while len(_held) > mark:
+        _held.pop().close()
 
 
 def start(package: str, name: str, *args: str, env: dict[str, str], log: Path | None = None) -> subprocess.Popen:

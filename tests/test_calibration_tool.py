@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration, fit_residual
-from pamplate_driver.emulator import EmulatedArduino, Rig, default_rig
+from pamplate_sim.emulated_arduino import EmulatedArduino, Rig, default_rig
 from pamplate_sim.plant import STATE_SIZE
 from pamplate_sim.sensors import TouchscreenModel
 from ros_processes import CONFIG, executable, isolated_env

@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from pamplate_control.config import ControllerConfig, build_loop, load_controller_config, read_controller_parameters
+from pamplate_control.law import LqrLaw
 from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
 
@@ -146,7 +147,7 @@ def test_estimate_off_the_plate_is_a_fault():
 
 def test_command_is_clipped_to_the_valve_range_and_flagged():
     rig = FakeRig(x=0.15, y=0.0)
-    rig.loop.set_design(replace(rig.loop.design, gain=rig.loop.design.gain * 100))
+    rig.loop.set_law(LqrLaw(replace(rig.loop.design, gain=rig.loop.design.gain * 100)))
     command = next(c for c in rig.run(0.3) if c.mode == failsafe.MODE_ACTIVE)
     assert command.voltage[0] == PARAMS.valve_max_voltage
     assert command.saturated[0] and not command.saturated[1]

@@ -8,7 +8,7 @@ import time
 import pamplate_topics as topics
 import pytest
 import rclpy
-from pamplate_driver.emulator import EmulatedArduino, default_rig
+from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter

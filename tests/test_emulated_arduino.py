@@ -10,8 +10,8 @@ import yaml
 from pamplate_driver.bridge import Bridge
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
 from pamplate_driver.commands import CommandConfig
-from pamplate_driver.emulator import EmulatedArduino, default_rig
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
+from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
 from ros_processes import CONFIG
 
 from pamplate_driver import protocol as p

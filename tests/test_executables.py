@@ -21,7 +21,7 @@ EXECUTABLES = {
     ("pamplate_bringup", "report"): None,
     ("pamplate_bringup", "experiments"): None,
     ("pamplate_driver", "driver"): "driver",
-    ("pamplate_driver", "emulated_arduino"): None,
+    ("pamplate_sim", "emulated_arduino"): None,
     ("pamplate_driver", "calibrate"): None,
 }
 

@@ -21,7 +21,7 @@ DURATION = 6.0
 def test_hardware_graph_through_the_emulated_arduino(ros_node, tmp_path):
     env = isolated_env(ros_node.domain_id)
     link = tmp_path / "ttyEMU"
-    emulator = subprocess.Popen([str(executable("pamplate_driver", "emulated_arduino")), "--link", str(link),
+    emulator = subprocess.Popen([str(executable("pamplate_sim", "emulated_arduino")), "--link", str(link),
                                  "--seed", "3"], env=env, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.STDOUT, start_new_session=True)
     run = tmp_path / "run"

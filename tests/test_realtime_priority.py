@@ -167,7 +167,7 @@ class _LoggingNode:
 
 
 def test_without_the_device_the_node_says_so_and_runs_on(monkeypatch):
-    from pamplate_sim import node_runtime
+    from pamplate_runtime import node_runtime
 
     monkeypatch.setattr(node_runtime, "PM_QOS_DEVICE", str(Path("/nonexistent") / "cpu_dma_latency"))
     node, ran = _LoggingNode(), False
@@ -178,7 +178,7 @@ def test_without_the_device_the_node_says_so_and_runs_on(monkeypatch):
 
 
 def test_start_up_objects_are_kept_out_of_garbage_collection():
-    from pamplate_sim.node_runtime import keep_startup_objects_out_of_gc
+    from pamplate_runtime.node_runtime import keep_startup_objects_out_of_gc
 
     node = _LoggingNode()
     try:

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
-from pamplate_sim.config import NODE_PARAMETERS
+from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_sim.plant import load_plant_params
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import load_sensor_configs

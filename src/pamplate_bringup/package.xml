@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>pamplate_msgs</exec_depend>
+  <exec_depend>pamplate_runtime</exec_depend>
   <exec_depend>pamplate_sim</exec_depend>
   <exec_depend>pamplate_control</exec_depend>
   <exec_depend>pamplate_driver</exec_depend>

@@ -21,7 +21,6 @@ setup(
     entry_points={
         "console_scripts": [
             "driver = pamplate_driver.driver_node:main",
-            "emulated_arduino = pamplate_driver.emulator:main",
             "calibrate = pamplate_driver.calibrate:main",
         ],
     },

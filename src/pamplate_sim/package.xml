@@ -10,6 +10,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>pamplate_msgs</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>pamplate_driver</exec_depend>
+  <exec_depend>pamplate_runtime</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

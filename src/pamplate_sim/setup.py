@@ -16,11 +16,12 @@ setup(
     zip_safe=True,
     maintainer="pamplate maintainers",
     maintainer_email="maintainers@pamplate.org",
-    description="Nonlinear ball-and-plate plant model, sensor models and simulator node.",
+    description="Nonlinear ball-and-plate plant model, sensor models, simulator node and emulated Arduino.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "simulator = pamplate_sim.simulator_node:main",
+            "emulated_arduino = pamplate_sim.emulated_arduino:main",
         ],
     },
 )

@@ -16,7 +16,7 @@ import pamplate_topics
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from pamplate_sim.node_runtime import run
+from pamplate_runtime.node_runtime import run
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

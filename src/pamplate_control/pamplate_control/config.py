@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pamplate_sim.config import NODE_PARAMETERS
+from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 
 from pamplate_control.control_loop import ControlLoop
 from pamplate_control.estimator import EstimatorConfig, KalmanEstimator
 from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
+from pamplate_control.law import ControlLaw, LqrLaw
 from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
 
 #: Parameter groups made of one dataclass each: prefix -> class.
@@ -142,9 +143,15 @@ def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
     return design_lqr(params, config.period, q, r)
 
 
+def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
+    """The control law of ``config`` on ``params``; ValueError naming the parameter if none."""
+    return LqrLaw(design(params, config))
+
+
 def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
-    """The whole controller: LQR gains, Kalman filter, feedforward and fail-safe."""
-    lqr = design(params, config)
+    """The whole controller: control law, Kalman filter, feedforward and fail-safe."""
+    law = build_law(params, config)
+    lqr = law.design
     f = config.failsafe
     max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay
     estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age)
@@ -152,4 +159,4 @@ def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
         estimator.steady_state(config.period, tuple(estimator.rows))
     except (ValueError, np.linalg.LinAlgError) as error:
         raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
-    return ControlLoop(params, lqr, estimator, feedforward_from_model(lqr.a, lqr.b), f, config.feedforward)
+    return ControlLoop(params, law, estimator, feedforward_from_model(lqr.a, lqr.b), f, config.feedforward)

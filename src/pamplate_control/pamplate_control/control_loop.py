@@ -3,9 +3,9 @@
 No ROS here: the controller node feeds it messages converted to floats (times in
 seconds on the node's clock) and publishes what :meth:`ControlLoop.step` returns; the
 closed-loop tests and the benchmark drive the very same object against the batch
-simulator. The law is u = u_ff - K (x_hat - x_ref) per axis, plus the neutral
-voltage, clipped to the valve range. The applied (clipped) voltage drives the
-estimator's prediction; there is no integral action, so nothing can wind up.
+simulator. The law (:mod:`pamplate_control.law`: LQR, u = u_ff - K (x_hat - x_ref), or
+MPC) gives the voltage off neutral; the loop adds the neutral voltage and clips it to
+the valve range. The applied (clipped) voltage drives the estimator's prediction.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pamplate_sim.plant import PlantParams
 from pamplate_control import failsafe
 from pamplate_control.estimator import KalmanEstimator
 from pamplate_control.feedforward import ORDER, POSITION_STATES, Feedforward
+from pamplate_control.law import ControlLaw, LawInput, LawOutput
 from pamplate_control.lqr import LqrDesign
 
 #: A touchscreen innovation beyond this many predicted standard deviations (and the
@@ -50,6 +51,7 @@ class Command:
     message: str
     estimate: np.ndarray | None  # (10,) state estimate at the period's time; None while reset
     reference_state: np.ndarray | None  # (10,) x_ref the law used; None while reset
+    law: LawOutput | None = None  # what the law reported; None when it did not run
 
 
 @dataclass
@@ -63,13 +65,13 @@ class ControlLoop:
     def __init__(
         self,
         params: PlantParams,
-        design: LqrDesign,
+        law: ControlLaw,
         estimator: KalmanEstimator,
         feedforward: Feedforward,
         config: failsafe.FailsafeConfig,
         use_feedforward: bool = True,
     ):
-        self.params, self.design, self.estimator, self.feedforward = params, design, estimator, feedforward
+        self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
         self.config, self.use_feedforward = config, use_feedforward
         self._touch, self._imu = _Samples(), _Samples()
         self._touching = False
@@ -104,8 +106,13 @@ class ControlLoop:
         """Set-point for ``stamp``: (ORDER+1, 2) position and its derivatives up to the snap."""
         self._reference = (stamp, np.asarray(derivatives, dtype=float).reshape(ORDER + 1, 2))
 
-    def set_design(self, design: LqrDesign) -> None:
-        self.design = design
+    @property
+    def design(self) -> LqrDesign:
+        """The LQR design of the law in use (its gain, model and period)."""
+        return self.law.design
+
+    def set_law(self, law: ControlLaw) -> None:
+        self.law = law
 
     # One period -----------------------------------------------------------------------
 
@@ -136,6 +143,7 @@ class ControlLoop:
         jump = self._fuse(now)
         if jump is not None:
             self._running_since, self._restart_reason = now, jump
+            self.law.reset()
         estimate = self.estimator.x
         bad, reasons = failsafe.estimate_faults(estimate, self.params.plate_width / 2, self.params.plate_length / 2)
         if bad:
@@ -144,13 +152,13 @@ class ControlLoop:
         if now - self._running_since < self.config.warmup:
             self._applied = np.zeros(2)
             return self._command(self._applied, failsafe.MODE_WAITING, 0, self._restart_reason, x_ref)
-        u = u_ff - self.design.gain @ (estimate - x_ref)
+        output = self.law.command(LawInput(estimate, x_ref, u_ff, self._applied.copy(), self._preview(now)))
         p = self.params
-        voltage = np.clip(p.valve_neutral_voltage + u, p.valve_min_voltage, p.valve_max_voltage)
+        voltage = np.clip(p.valve_neutral_voltage + output.u, p.valve_min_voltage, p.valve_max_voltage)
         self._applied = voltage - p.valve_neutral_voltage
         message = "" if self._reference_fresh(now) else "reference stale: holding its last position"
-        saturated = voltage != p.valve_neutral_voltage + u
-        return self._command(self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated)
+        saturated = voltage != p.valve_neutral_voltage + output.u
+        return self._command(self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated, output)
 
     def _fuse(self, now: float) -> str | None:
         """Fuse the pending samples; on a touchscreen jump restart the estimator and say why."""
@@ -199,6 +207,15 @@ class ControlLoop:
         terms = max(0.0, now - stamp) ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL
         return (terms * _TAYLOR_UPPER) @ d
 
+    def _preview(self, now: float):
+        """The reference over a horizon from ``now``, carried forward as in :meth:`_reference_at`."""
+
+        def preview(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            pairs = [self._reference_state(self._reference_at(now + offset)) for offset in np.asarray(offsets)]
+            return np.array([x for x, _ in pairs]), np.array([u for _, u in pairs])
+
+        return preview
+
     def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.use_feedforward:
             return self.feedforward.reference(derivatives)
@@ -216,6 +233,7 @@ class ControlLoop:
     def _neutral(self, now: float, faults: int, reasons: list[str]) -> Command:
         """Valves neutral, estimator reset; it restarts (with a warm-up) once the faults clear."""
         self.estimator.reset()
+        self.law.reset()
         self._running_since = None
         for samples in (self._touch, self._imu):
             samples.pending.clear()
@@ -224,7 +242,7 @@ class ControlLoop:
         mode = failsafe.MODE_WAITING if waiting else failsafe.MODE_FAILSAFE
         return self._command(self._applied, mode, faults, "; ".join(reasons), None)
 
-    def _command(self, applied, mode, faults, message, x_ref, saturated=None) -> Command:
+    def _command(self, applied, mode, faults, message, x_ref, saturated=None, law=None) -> Command:
         self._history.appendleft((self._last_step, applied.copy()))
         return Command(
             voltage=self.params.valve_neutral_voltage + applied,
@@ -234,4 +252,5 @@ class ControlLoop:
             message=message,
             estimate=None if x_ref is None else self.estimator.x,  # a fresh array
             reference_state=x_ref,
+            law=law,
         )

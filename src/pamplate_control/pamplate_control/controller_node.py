@@ -13,13 +13,13 @@ import time
 import numpy as np
 import pamplate_topics as topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import declare_realtime_parameters, run
+from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from pamplate_control.config import WEIGHTS, ControllerConfig, build_loop, describe, design
+from pamplate_control.config import WEIGHTS, ControllerConfig, build_law, build_loop, describe
 from pamplate_control.feedforward import ORDER
 from pamplate_control.node_parameters import current, declare, installed_defaults
 from pamplate_control.timing import LoopTiming
@@ -86,7 +86,7 @@ class ControllerNode(Node):
         try:
             config = ControllerConfig.from_parameters(values)
             gains_only = all(n.startswith(GAIN_ONLY) for n in mine)
-            candidate = design(self.plant, config) if gains_only else build_loop(self.plant, config)
+            candidate = build_law(self.plant, config) if gains_only else build_loop(self.plant, config)
         except ValueError as error:
             self.get_logger().error(f"refused {', '.join(mine)}: {error}")
             return SetParametersResult(successful=False, reason=str(error))
@@ -101,7 +101,7 @@ class ControllerNode(Node):
         if isinstance(candidate, type(self.loop)):
             self.loop = candidate
         else:
-            self.loop.set_design(candidate)
+            self.loop.set_law(candidate)
             self.loop.use_feedforward = config.feedforward
         if config.rate != self.config.rate:
             self._timer.cancel()
@@ -152,9 +152,16 @@ class ControllerNode(Node):
         command = self.loop.step(stamp.nanoseconds * 1e-9)
         header_stamp = stamp.to_msg()
         self._publish_valves(command.voltage, header_stamp)
-        status = ControllerStatus(controller="lqr", mode=command.mode, faults=command.faults, message=command.message)
+        status = ControllerStatus(
+            controller=self.loop.law.name, mode=command.mode, faults=command.faults, message=command.message
+        )
         status.header.stamp = header_stamp
         status.saturated_x, status.saturated_y = (bool(s) for s in command.saturated)
+        if command.law is not None:
+            status.solve_time = command.law.solve_time
+            status.iterations = command.law.iterations
+            status.constraint_active = command.law.constraint_active
+            status.fell_back = command.law.fell_back
         self._status.publish(status)
         if command.estimate is not None:
             estimate = PlateState(**{name: float(v) for name, v in zip(STATE_NAMES, command.estimate, strict=True)})

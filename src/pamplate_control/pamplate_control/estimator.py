@@ -26,7 +26,7 @@ from functools import lru_cache
 
 import control
 import numpy as np
-from pamplate_sim.config import documented
+from pamplate_runtime.config import documented
 from pamplate_sim.plant import STATE_SIZE
 from scipy.linalg import expm
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-from pamplate_sim.config import documented
+from pamplate_runtime.config import documented
 from pamplate_sim.plant import STATE_SIZE, PlantParams, linear_model
 from scipy.linalg import matrix_balance
 

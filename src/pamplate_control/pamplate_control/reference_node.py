@@ -9,7 +9,7 @@ leaves the plate or needs more than the valves can give is refused with the reas
 from __future__ import annotations
 
 import pamplate_topics as topics
-from pamplate_sim.node_runtime import run
+from pamplate_runtime.node_runtime import run
 from pamplate_sim.plant import linear_model
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult

@@ -14,8 +14,8 @@ import pamplate_topics as topics
 import rclpy
 from ament_index_python.packages import get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pamplate_sim.node_runtime import declare_realtime_parameters, run
-from pamplate_sim.parameters import declare_dataclass_parameters, ros_parameters
+from pamplate_runtime.node_runtime import declare_realtime_parameters, run
+from pamplate_runtime.parameters import declare_dataclass_parameters, ros_parameters
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu

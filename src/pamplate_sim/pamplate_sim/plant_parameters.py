@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from rclpy.node import Node
 
-from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import PlantParams
 
 PLANT_YAML = "plant.yaml"
@@ -23,5 +23,5 @@ def declare_plant_parameters(node: Node, on_change: Callable[[PlantParams], None
     would make the set invalid is refused with the reason; an accepted one is passed to
     ``on_change`` (optional).
     """
-    defaults = ros_parameters(installed_config(PLANT_YAML), "/**")["plant"]
+    defaults = ros_parameters(installed_config("pamplate_sim", PLANT_YAML), "/**")["plant"]
     return declare_dataclass_parameters(node, "plant", PlantParams, defaults, on_change)

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pamplate_runtime.config import check_values, doc, from_mapping
 
 from pamplate_sim.batch import MAX_STEP, BatchPlant
-from pamplate_sim.config import check_values, doc, from_mapping
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 from pamplate_sim.sensors import ImuConfig, ImuModel, ImuReading, TouchReading, TouchscreenConfig, TouchscreenModel
 

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 import yaml
+from pamplate_runtime.config import check_values, doc, from_mapping
 
-from pamplate_sim.config import check_values, doc, from_mapping
 from pamplate_sim.plant import PlantParams, ball_on_plate
 
 #: The MPU6050 scales its accelerometer in standard gravities.

@@ -17,13 +17,13 @@ import numpy as np
 import pamplate_topics as topics
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_runtime.node_runtime import declare_realtime_parameters, run
+from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
-from pamplate_sim.node_runtime import declare_realtime_parameters, run
-from pamplate_sim.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
@@ -36,7 +36,7 @@ POLL_PERIOD = 1e-3
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__("simulator")
-        defaults = ros_parameters(installed_config("simulator.yaml"), "simulator")
+        defaults = ros_parameters(installed_config("pamplate_sim", "simulator.yaml"), "simulator")
         declare_realtime_parameters(self, defaults)
         own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
         self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config)

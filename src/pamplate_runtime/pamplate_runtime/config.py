@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 #: Parameters of a node's process (scheduling, CPU wake-up), not of what it computes:
-#: declared and applied by pamplate_sim.node_runtime, left out of the configs below.
+#: declared and applied by pamplate_runtime.node_runtime, left out of the configs below.
 NODE_PARAMETERS = ("realtime_priority", "cpu_wakeup_latency")
 
 

@@ -21,7 +21,7 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from pamplate_sim.config import qualified
+from pamplate_runtime.config import qualified
 
 T = TypeVar("T")
 
@@ -34,9 +34,9 @@ _TYPES = {
 }
 
 
-def installed_config(name: str) -> Path:
-    """``share/pamplate_sim/config/<name>``: the installed copy of ``config/<name>``."""
-    return Path(get_package_share_directory("pamplate_sim")) / "config" / name
+def installed_config(package: str, name: str) -> Path:
+    """``share/<package>/config/<name>``: the installed copy of ``config/<name>``."""
+    return Path(get_package_share_directory(package)) / "config" / name
 
 
 def ros_parameters(path: Path, node_key: str) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from pamplate_sim.config import NODE_PARAMETERS
+from pamplate_runtime.config import NODE_PARAMETERS
 
 #: The real-time parameters of the nodes on the control path (simulator, driver, controller).
 REALTIME_PRIORITY, CPU_WAKEUP_LATENCY = NODE_PARAMETERS

@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 from cobs import cobs
+from pamplate_driver.commands import NEUTRAL_MV
+
+from pamplate_driver import protocol as p
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.plant import STATE_SIZE, PlantParams, load_plant_params
 from pamplate_sim.sensors import ImuConfig, ImuModel, TouchscreenConfig, TouchscreenModel, load_sensor_configs
-
-from pamplate_driver import protocol as p
-from pamplate_driver.commands import NEUTRAL_MV
 
 FIRMWARE_NAME = b"pamplate-emu"
 FIRMWARE_VERSION = (1, 0, 0)
