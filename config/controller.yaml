@@ -1,6 +1,6 @@
 # Controller node parameters (pamplate_control controller). Plant physics: config/plant.yaml.
 # docs/control.md explains the design and every value below.
-controller:
+/**/controller:  # this node, in any namespace (-r __ns:=/rig1)
   ros__parameters:
     # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
     # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).

@@ -1,7 +1,7 @@
 # Hardware driver parameters (pamplate_driver driver): serial link, command safety and
 # the sensor calibration. docs/driver.md explains each; `pamplate_driver calibrate`
 # rewrites the touchscreen corner readings and the gyro bias in this file.
-driver:
+/**/driver:  # this node, in any namespace (-r __ns:=/rig1)
   ros__parameters:
     # SCHED_FIFO priority of the loop (1-99, as ros2_control's thread_priority); 0 = normal
     # scheduling. Needs root or an rtprio limit, else a warning (docs/control.md).

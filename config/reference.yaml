@@ -1,6 +1,6 @@
 # Reference node parameters (pamplate_control reference). docs/control.md describes them.
 # Switch at run time, e.g.  ros2 param set /reference trajectory circle
-reference:
+/**/reference:  # this node, in any namespace (-r __ns:=/rig1)
   ros__parameters:
     rate: 100.0                  # [Hz] set-points per second
     trajectory: center           # center | circle | figure8 | square

@@ -1,7 +1,7 @@
 # Simulator node parameters (pamplate_sim simulator). Plant physics: config/plant.yaml.
 # Sensor values follow the rig: a 17-inch 4-wire touchscreen read by the Mega's 10-bit
 # ADC, and an MPU6050 (+-250 deg/s, +-2 g, DLPF ~42 Hz). docs/simulation.md explains each.
-simulator:
+/**/simulator:  # this node, in any namespace (-r __ns:=/rig1)
   ros__parameters:
     # 1.0: wall-clock real time, stamps are wall time. Any other value publishes /clock
     # and stamps with simulated time: 0.0 as fast as possible, e.g. 5.0 five times real time.

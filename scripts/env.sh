@@ -10,6 +10,14 @@ if [[ -f /opt/ros/jazzy/setup.bash && ${PAMPLATE_ROS:-auto} != wheels ]]; then
 fi
 source "$_pamplate_root/.venv/bin/activate"
 source "$_pamplate_root/install/setup.bash"
+if [[ ! -f /opt/ros/jazzy/setup.bash || ${PAMPLATE_ROS:-auto} == wheels ]]; then
+  # The wheels install their ROS packages (std_msgs, rcl_interfaces, ...) into the venv,
+  # laid out as a ROS prefix: put it on the ament index so that ROS tools find them.
+  case ":${AMENT_PREFIX_PATH:-}:" in
+    *":$VIRTUAL_ENV:"*) ;;
+    *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV" ;;
+  esac
+fi
 # Keep DDS discovery on loopback unless the user widens it (a rig spread over two
 # machines needs SUBNET), and give this shell a domain of its own.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"

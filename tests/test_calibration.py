@@ -13,6 +13,7 @@ from pamplate_driver.calibration import (
     fit_residual,
     gyro_bias,
 )
+from pamplate_runtime.params_files import node_key
 from ros_processes import CONFIG
 
 MARKS_X = [-0.16, 0.16, 0.16, -0.16]
@@ -20,7 +21,7 @@ MARKS_Y = [-0.125, -0.125, 0.125, 0.125]
 
 
 def driver_yaml():
-    return yaml.safe_load((CONFIG / "driver.yaml").read_text())["driver"]["ros__parameters"]
+    return yaml.safe_load((CONFIG / "driver.yaml").read_text())[node_key("driver")]["ros__parameters"]
 
 
 def test_the_shipped_calibration_is_valid_and_is_the_nominal_map():

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration, fit_residual
+from pamplate_runtime.params_files import node_key
 from pamplate_sim.emulated_arduino import EmulatedArduino, Rig, default_rig
 from pamplate_sim.plant import STATE_SIZE
 from pamplate_sim.sensors import TouchscreenModel
@@ -61,7 +62,7 @@ def test_calibrate_fits_the_screen_and_the_gyro_bias_and_writes_the_yaml(tmp_pat
     arduino, rig = miscalibrated
     config = tmp_path / "driver.yaml"
     config.write_text((CONFIG / "driver.yaml").read_text())
-    before = yaml.safe_load(config.read_text())["driver"]["ros__parameters"]
+    before = yaml.safe_load(config.read_text())[node_key("driver")]["ros__parameters"]
     marks = set(zip(before["touchscreen"]["corner_x"], before["touchscreen"]["corner_y"], strict=True))
 
     code, output = run_calibrate(config, arduino)
@@ -72,7 +73,7 @@ def test_calibrate_fits_the_screen_and_the_gyro_bias_and_writes_the_yaml(tmp_pat
 
     text = config.read_text()
     assert "# Raw readings at those marks" in text  # the file's comments are kept
-    after = yaml.safe_load(text)["driver"]["ros__parameters"]
+    after = yaml.safe_load(text)[node_key("driver")]["ros__parameters"]
     assert after["serial"] == before["serial"] and after["commands"] == before["commands"]
     touch = TouchscreenCalibration.from_mapping(after["touchscreen"])
     assert touch.corner_x_raw != TouchscreenCalibration.from_mapping(before["touchscreen"]).corner_x_raw

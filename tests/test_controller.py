@@ -169,10 +169,11 @@ def test_stale_reference_is_held_without_its_derivatives():
 @pytest.mark.parametrize(
     "name, value, reason",
     [
-        ("rate", 0.0, "rate must be a positive"),
-        ("bryson.voltage", -1.0, "bryson.voltage must be a positive"),
-        ("estimator.touch_position", 0.0, "estimator.touch_position must be positive"),
-        ("failsafe.imu_timeout", float("nan"), "failsafe.imu_timeout must be a positive"),
+        ("rate", 0.0, "rate must be within 10 to 1000 Hz"),
+        ("bryson.voltage", -1.0, "bryson.voltage must be within"),
+        ("estimator.touch_position", 0.0, "estimator.touch_position must be within"),
+        ("failsafe.imu_timeout", float("nan"), "failsafe.imu_timeout must be within"),
+        ("failsafe.imu_timeout", 0.4, r"failsafe.imu_timeout \+ estimator.imu_delay = 0.4038 s must be at most 0.4095"),
         ("lqr.r", [1.0, 2.0, 3.0], "lqr.r needs 2 diagonal or 4"),
         ("feedforward", 1.0, "feedforward must be true or false"),
         ("bryson.typo", 1.0, "unknown controller parameter"),

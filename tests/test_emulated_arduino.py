@@ -11,6 +11,7 @@ from pamplate_driver.bridge import Bridge
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
 from pamplate_driver.commands import CommandConfig
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
+from pamplate_runtime.params_files import node_key
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
 from ros_processes import CONFIG
 
@@ -128,7 +129,7 @@ def test_a_vanished_port_disappears_and_comes_back_at_the_same_path(arduino):
 
 
 def driver_parameters():
-    return yaml.safe_load((CONFIG / "driver.yaml").read_text())["driver"]["ros__parameters"]
+    return yaml.safe_load((CONFIG / "driver.yaml").read_text())[node_key("driver")]["ros__parameters"]
 
 
 def link_config(path, **overrides):

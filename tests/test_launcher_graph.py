@@ -11,6 +11,7 @@ import pytest
 import yaml
 from pamplate_bringup.launcher import build_scenario, parser
 from pamplate_bringup.scenario import ScenarioError, load_scenarios, parse_scenario
+from pamplate_runtime.params_files import node_key
 from ros_processes import CONFIG, share
 
 from pamplate_bringup import graph
@@ -27,15 +28,15 @@ def test_sim_graph_order_and_files(tmp_path):
     assert sim.ros_arguments(CONFIG, tmp_path) == ["--ros-args", "--params-file", str(CONFIG / "plant.yaml"),
                                                    "--params-file", str(CONFIG / "simulator.yaml")]
     recorder = nodes[0]
-    assert recorder.ros_arguments(CONFIG, tmp_path)[-2:] == ["--params-file", str(tmp_path / "recorder.yaml")]
-    assert yaml.safe_load(recorder.overrides_yaml()) == {"recorder": {"ros__parameters": {"output": "/tmp/x/bag"}}}
+    assert recorder.ros_arguments(CONFIG, tmp_path) == ["--ros-args", "--params-file", str(tmp_path / "recorder.yaml")]
+    assert yaml.safe_load(recorder.overrides_yaml()) == {"/**/recorder": {"ros__parameters": {"output": "/tmp/x/bag"}}}
 
 
 def test_hardware_graph_stops_the_driver_last(tmp_path):
     nodes = graph.nodes("hardware", port="/dev/ttyACM0")
     assert [n.name for n in nodes] == ["reference", "controller", "driver"]
     assert graph.stop_order(nodes)[-1].name == "driver"
-    driver = yaml.safe_load(nodes[-1].overrides_yaml())["driver"]["ros__parameters"]
+    driver = yaml.safe_load(nodes[-1].overrides_yaml())[node_key("driver")]["ros__parameters"]
     assert driver == {"serial": {"port": "/dev/ttyACM0"}}
 
 
@@ -46,7 +47,7 @@ def test_every_config_file_the_graph_names_exists_and_is_installed():
                 assert path.is_file(), path
                 assert (share("pamplate_bringup") / "config" / path.name).is_file()
                 if spec.config:
-                    assert spec.name in yaml.safe_load((CONFIG / spec.config).read_text())
+                    assert node_key(spec.name) in yaml.safe_load((CONFIG / spec.config).read_text())
 
 
 def test_overrides_win_over_the_node_yaml_as_rcl_reads_them(tmp_path):
@@ -65,7 +66,7 @@ def test_overrides_win_over_the_node_yaml_as_rcl_reads_them(tmp_path):
         for name, value in overrides.items():
             assert node.declare_parameter(name, unset[name]).value == value, name
         assert node.declare_parameter("serial.reconnect_period", 9.0).value == yaml.safe_load(
-            (CONFIG / "driver.yaml").read_text())["driver"]["ros__parameters"]["serial"]["reconnect_period"]
+            (CONFIG / "driver.yaml").read_text())[node_key("driver")]["ros__parameters"]["serial"]["reconnect_period"]
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
@@ -115,7 +116,7 @@ def test_launch_file_starts_what_the_graph_says(monkeypatch, mode, record):
     description = runpy.run_path(str(LAUNCH_FILE))["generate_launch_description"]()
     arguments = {c.args[0]: c.kwargs["default_value"] for c in description.args[0]
                  if type(c).__name__ == "DeclareLaunchArgument"}
-    assert set(arguments) == {"mode", "port", "reference", "record", "config_dir"}
+    assert set(arguments) == {"mode", "port", "reference", "record", "config_dir", "namespace"}
     opaque = next(c for c in description.args[0] if type(c).__name__ == "OpaqueFunction")
     context = {**arguments, "mode": mode, "record": record, "reference": "circle", "config_dir": str(CONFIG)}
     actions = opaque.kwargs["function"](context)
@@ -125,7 +126,10 @@ def test_launch_file_starts_what_the_graph_says(monkeypatch, mode, record):
     assert [(n["package"], n["executable"], n["name"]) for n in started] == \
         [(s.package, s.executable, s.name) for s in expected]
     for kwargs, spec in zip(started, expected, strict=True):
-        assert kwargs["parameters"] == [*(str(p) for p in spec.params_files(CONFIG)), dict(spec.parameters)]
+        *files, last = kwargs["parameters"]
+        assert files == [str(p) for p in spec.params_files(CONFIG)] or not spec.parameters
+        if spec.parameters:  # the overrides: a file keyed like the node's own YAML, after it
+            assert yaml.safe_load(Path(last).read_text()) == yaml.safe_load(spec.overrides_yaml())
     assert sum(type(a).__name__ == "RegisterEventHandler" for a in actions) == len(expected)
 
 

@@ -21,6 +21,7 @@ import pytest
 import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
+from pamplate_runtime.params_files import node_key
 from ros_processes import CONFIG, ROOT, alive, isolated_env, real_time_graph, start, stop, wait_for
 
 from pamplate_bringup import analysis
@@ -46,7 +47,7 @@ def _pids(log_text: str) -> dict[str, int]:
 
 
 def _rate(node_yaml: str, node: str, *keys: str) -> float:
-    value = yaml.safe_load((CONFIG / node_yaml).read_text())[node]["ros__parameters"]
+    value = yaml.safe_load((CONFIG / node_yaml).read_text())[node_key(node)]["ros__parameters"]
     for key in keys:
         value = value[key]
     return float(value)

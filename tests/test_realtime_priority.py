@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from pamplate_runtime.params_files import node_key
 from ros_processes import CONFIG, isolated_env, start, stop, wait_for
 
 PM_QOS = "/dev/cpu_dma_latency"
@@ -27,7 +28,7 @@ PM_QOS = "/dev/cpu_dma_latency"
 def configured_priority(executable: str) -> int:
     """``realtime_priority`` of config/<executable>.yaml."""
     values = yaml.safe_load((CONFIG / f"{executable}.yaml").read_text())
-    return values[executable]["ros__parameters"]["realtime_priority"]
+    return values[node_key(executable)]["ros__parameters"]["realtime_priority"]
 
 
 def granted(priority: int) -> bool:

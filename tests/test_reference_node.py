@@ -35,8 +35,9 @@ def test_switch_to_circle_blends_in_and_then_follows_it(node):
         ([Parameter("trajectory", value="spiral")], "trajectory must be one of"),
         ([Parameter("trajectory", value="circle"), Parameter("circle.radius", value=0.2)], "leaves the plate"),
         ([Parameter("trajectory", value="circle"), Parameter("circle.period", value=0.8)], "more than the valves"),
-        ([Parameter("circle.direction", value=2)], "circle.direction must be 1 or -1"),
-        ([Parameter("rate", value=-5.0)], "rate must be positive"),
+        ([Parameter("circle.direction", value=0)], "circle.direction must be 1 or -1"),
+        ([Parameter("circle.direction", value=2)], "circle.direction out of range"),
+        ([Parameter("rate", value=-5.0)], "rate out of range"),
     ],
 )
 def test_infeasible_or_bad_change_is_refused(node, parameters, reason):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.params_files import node_key
 from pamplate_sim.plant import load_plant_params
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import load_sensor_configs
@@ -19,7 +20,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def config():
-    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())["simulator"]["ros__parameters"]
+    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())[node_key("simulator")]["ros__parameters"]
     own = {k: v for k, v in values.items() if k not in ("touchscreen", "imu", *NODE_PARAMETERS)}
     return SimulatorConfig.from_mapping(own)
 

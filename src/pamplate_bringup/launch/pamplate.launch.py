@@ -6,8 +6,14 @@ adds what ``ros2 launch`` cannot do here: scenarios, the shutdown order (control
 first, driver last), the report.
 
     ros2 launch pamplate_bringup pamplate.launch.py mode:=sim reference:=circle record:=/tmp/run1/bag
+    ros2 launch pamplate_bringup pamplate.launch.py mode:=hardware port:=/dev/ttyUSB0 namespace:=rig1
+
+The overrides (``reference:=``, ``port:=``, ``record:=``) go to each node in a parameters
+file keyed like its own YAML (``/**/<node>``) and given after it, so they win over it (a
+``parameters=[{...}]`` dict would be keyed ``/**``, which a node's own section beats).
 """
 
+import tempfile
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
@@ -29,10 +35,13 @@ def _nodes(context):
     parameters = {"reference": {graph.TRAJECTORY_PARAMETER: arg("reference")}} if arg("reference") else {}
     specs = graph.nodes(arg("mode"), record=Path(arg("record")) if arg("record") else None,
                         port=arg("port") or None, parameters=parameters)
+    overrides_dir = Path(tempfile.mkdtemp(prefix="pamplate-launch-"))
     actions = []
     for spec in specs:
+        spec.write_overrides(overrides_dir)
         node = Node(package=spec.package, executable=spec.executable, name=spec.name, output="screen",
-                    parameters=[*(str(p) for p in spec.params_files(config_dir)), dict(spec.parameters)])
+                    namespace=arg("namespace") or None,
+                    parameters=[str(p) for p in spec.all_params_files(config_dir, overrides_dir)])
         actions.append(node)
         # Like the Python launcher: one node gone ends the whole graph.
         actions.append(RegisterEventHandler(OnProcessExit(target_action=node, on_exit=[
@@ -48,5 +57,6 @@ def generate_launch_description():
         DeclareLaunchArgument("reference", default_value="", description="trajectory: center, circle, figure8, ..."),
         DeclareLaunchArgument("record", default_value="", description="bag directory to record to (empty: none)"),
         DeclareLaunchArgument("config_dir", default_value="", description="YAML directory (default: installed)"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of every node, e.g. rig1"),
         OpaqueFunction(function=_nodes),
     ])

@@ -7,10 +7,11 @@ the same processes. No rclpy and no ``launch`` import here.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
+from pamplate_runtime.params_files import node_key
 
 MODES = ("sim", "hardware")
 #: The reference node's parameter that selects the trajectory (``--reference``).
@@ -29,10 +30,11 @@ class NodeSpec:
     config: str | None          # its own YAML in the config directory
     stop_rank: int              # shut down in increasing rank: controller first, plant last
     parameters: Mapping[str, object] = field(default_factory=dict)  # overrides of the YAML
+    plant: bool = True          # declares plant.* (plant.yaml); a node refuses parameters it does not declare
 
     def params_files(self, config_dir: Path) -> list[Path]:
-        """plant.yaml, then the node's own YAML (a later file wins)."""
-        files = [Path(config_dir) / PLANT_CONFIG]
+        """plant.yaml (if it declares plant.*), then the node's own YAML (a later file wins)."""
+        files = [Path(config_dir) / PLANT_CONFIG] if self.plant else []
         if self.config:
             files.append(Path(config_dir) / self.config)
         return files
@@ -44,7 +46,8 @@ class NodeSpec:
         """The overrides as a parameters file of this node (``a.b: v`` nested as ``a: {b: v}``).
 
         A file rather than ``-p``: rcl lets a node's section of an earlier --params-file
-        win over a ``-p`` given after it.
+        win over a ``-p`` given after it. Keyed as the node's own YAML (``/**/<name>``), so
+        that it applies in any namespace and wins over that file, given after it.
         """
         tree: dict = {}
         for name, value in self.parameters.items():
@@ -53,7 +56,7 @@ class NodeSpec:
             for part in parents:
                 branch = branch.setdefault(part, {})
             branch[leaf] = value
-        return yaml.safe_dump({self.name: {"ros__parameters": tree}}, sort_keys=False)
+        return yaml.safe_dump({node_key(self.name): {"ros__parameters": tree}}, sort_keys=False)
 
     def write_overrides(self, overrides_dir: Path) -> None:
         path = self.overrides_file(overrides_dir)
@@ -61,14 +64,15 @@ class NodeSpec:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(self.overrides_yaml())
 
+    def all_params_files(self, config_dir: Path, overrides_dir: Path) -> list[Path]:
+        """The YAML files, then the overrides file (written by :meth:`write_overrides`)."""
+        overrides = self.overrides_file(overrides_dir)
+        return self.params_files(config_dir) + ([overrides] if overrides else [])
+
     def ros_arguments(self, config_dir: Path, overrides_dir: Path) -> list[str]:
-        """What follows the executable, as ``ros2 run PKG EXE --ros-args ...`` takes it:
-        the YAML files, then the overrides file (written by :meth:`write_overrides`)."""
-        files = self.params_files(config_dir)
-        if self.parameters:
-            files.append(self.overrides_file(overrides_dir))
+        """What follows the executable, as ``ros2 run PKG EXE --ros-args ...`` takes it."""
         args = ["--ros-args"]
-        for path in files:
+        for path in self.all_params_files(config_dir, overrides_dir):
             args += ["--params-file", str(path)]
         return args
 
@@ -95,19 +99,18 @@ def nodes(mode: str = "sim", *, record: Path | None = None, experiment_config: P
         if experiment_config is not None:
             recorder["experiment_config"] = str(experiment_config)
         overrides["recorder"] = {**recorder, **overrides.get("recorder", {})}
-        graph.append(NodeSpec("pamplate_bringup", "recorder", "recorder", None, stop_rank=2))
+        graph.append(NodeSpec("pamplate_bringup", "recorder", "recorder", None, stop_rank=2, plant=False))
     graph.append(NodeSpec("pamplate_control", "reference", "reference", "reference.yaml", stop_rank=1))
     graph.append(NodeSpec("pamplate_control", "controller", "controller", "controller.yaml", stop_rank=0))
     if mode == "sim":
         graph.append(NodeSpec("pamplate_sim", "simulator", "simulator", "simulator.yaml", stop_rank=3))
     else:
-        graph.append(NodeSpec("pamplate_driver", "driver", "driver", "driver.yaml", stop_rank=3))
+        graph.append(NodeSpec("pamplate_driver", "driver", "driver", "driver.yaml", stop_rank=3, plant=False))
     names = {spec.name for spec in graph}
     unknown = sorted(set(overrides) - names)
     if unknown:
         raise ValueError(f"parameters given for nodes not in the {mode} graph: {unknown} (nodes: {sorted(names)})")
-    return [NodeSpec(s.package, s.executable, s.name, s.config, s.stop_rank, overrides.get(s.name, {}))
-            for s in graph]
+    return [replace(s, parameters=overrides.get(s.name, {})) for s in graph]
 
 
 def stop_order(graph: list[NodeSpec]) -> list[NodeSpec]:

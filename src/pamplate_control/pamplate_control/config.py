@@ -16,14 +16,24 @@ from typing import Any
 import numpy as np
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.params_files import flatten, node_key
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 
+from pamplate_control import parameter_ranges
 from pamplate_control.control_loop import ControlLoop
-from pamplate_control.estimator import EstimatorConfig, KalmanEstimator
+from pamplate_control.estimator import MAX_SAMPLE_AGE, TABLE_SIZE, TIME_QUANTUM, EstimatorConfig, KalmanEstimator
 from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.law import ControlLaw, LqrLaw
-from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
+from pamplate_control.lqr import (
+    INPUT_SIZE,
+    BrysonLimits,
+    LqrDesign,
+    bryson_weights,
+    design_lqr,
+    validate_weights,
+    weight_matrix,
+)
 
 #: Parameter groups made of one dataclass each: prefix -> class.
 GROUPS = {"bryson": BrysonLimits, "estimator": EstimatorConfig, "failsafe": FailsafeConfig}
@@ -82,6 +92,7 @@ class ControllerConfig:
         missing = sorted(known - set(WEIGHTS) - set(values))
         if missing:
             raise ValueError(f"missing controller parameter(s): {', '.join(missing)}")
+        parameter_ranges.check(parameter_ranges.CONTROLLER, values, describe)
         rate = values["rate"]
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0):
             raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
@@ -97,33 +108,37 @@ class ControllerConfig:
         explicit = {}
         for name, (size, _) in WEIGHTS.items():
             given = values.get(name)
-            try:
-                explicit[name] = None if given is None else weight_matrix(given, size, name)
+            try:  # missing or [] (the declared "not given"): Bryson's rule
+                explicit[name] = None if given is None or given == [] else weight_matrix(given, size, name)
             except (TypeError, ValueError) as error:
                 raise ValueError(f"{name}: {error}") from None
-        return cls(float(rate), values["feedforward"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+        config = cls(float(rate), values["feedforward"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+        check_sample_ages(config)
+        return config
 
 
-def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (how ROS names nested YAML parameters)."""
-    flat = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            flat.update(flatten(value, name + "."))
-        else:
-            flat[name] = value
-    return flat
+def check_sample_ages(config: ControllerConfig) -> None:
+    """The oldest sample the fail-safe accepts (its timeout, plus the IMU's lag) must be
+    within the estimator's precomputed tables (:data:`MAX_SAMPLE_AGE`): each 0.1 ms more
+    costs about 5 ms of start-up, and past the tables an expm per control period."""
+    f, delay = config.failsafe, config.estimator.imu_delay
+    for name in ("touchscreen_timeout", "imu_timeout"):
+        age = getattr(f, name) + delay
+        if age > MAX_SAMPLE_AGE:
+            raise ValueError(
+                f"failsafe.{name} + estimator.imu_delay = {age:g} s must be at most {MAX_SAMPLE_AGE:g} s: "
+                f"the estimator precomputes every sample age up to it ({TABLE_SIZE} steps of {TIME_QUANTUM:g} s)"
+            )
 
 
 def read_parameters(path: str | Path, node: str) -> dict[str, Any]:
-    """Flat ``<node>: ros__parameters:`` of a ROS parameters file."""
+    """Flat parameters of ``node``'s section (``/**/<node>: ros__parameters:``) of a ROS parameters file."""
     with open(path) as stream:
         document = yaml.safe_load(stream)
     try:
-        return flatten(document[node]["ros__parameters"])
+        return flatten(document[node_key(node)]["ros__parameters"])
     except (KeyError, TypeError, AttributeError):
-        raise ValueError(f"{path}: expected '{node}: ros__parameters:'") from None
+        raise ValueError(f"{path}: expected '{node_key(node)}: ros__parameters:'") from None
 
 
 def read_controller_parameters(path: str | Path) -> dict[str, Any]:
@@ -139,8 +154,19 @@ def load_controller_config(path: str | Path) -> ControllerConfig:
 
 
 def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
+    """The LQR of ``config``; a ValueError names the parameters that caused a failure."""
     q, r = config.weights()
-    return design_lqr(params, config.period, q, r)
+    q_name = "lqr.q" if config.q is not None else "bryson.position/velocity/angle/angular_rate/pressure_difference"
+    r_name = "lqr.r" if config.r is not None else "bryson.voltage"
+    try:
+        validate_weights(q, r)
+    except ValueError as error:
+        raise ValueError(f"{q_name if str(error).startswith('Q') else r_name}: {error}") from None
+    try:
+        return design_lqr(params, config.period, q, r)
+    except ValueError as error:
+        cause = "plant.*" if "stabilizable" in str(error) else f"{q_name}, {r_name} and rate"
+        raise ValueError(f"no LQR design for these {cause}: {error}") from None
 
 
 def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:

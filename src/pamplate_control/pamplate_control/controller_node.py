@@ -19,6 +19,7 @@ from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
+from pamplate_control import parameter_ranges
 from pamplate_control.config import WEIGHTS, ControllerConfig, build_law, build_loop, describe
 from pamplate_control.feedforward import ORDER
 from pamplate_control.node_parameters import current, declare, installed_defaults
@@ -40,7 +41,7 @@ class ControllerNode(Node):
         self.plant = declare_plant_parameters(self, on_change=self._plant_changed)
         defaults = installed_defaults("controller", "controller.yaml")
         declare_realtime_parameters(self, defaults)
-        declare(self, defaults, describe, optional_arrays=tuple(WEIGHTS))
+        declare(self, defaults, describe, parameter_ranges.CONTROLLER, optional_arrays=tuple(WEIGHTS))
         self._names = tuple(defaults) + tuple(n for n in WEIGHTS if n not in defaults)
         self.config = ControllerConfig.from_parameters(current(self, self._names))
         self.loop = build_loop(self.plant, self.config)

@@ -32,6 +32,11 @@ from scipy.linalg import expm
 
 #: Discretizations are cached per elapsed time rounded to this step [s].
 TIME_QUANTUM = 1e-4
+#: Discretizations kept (every age up to max_age is precomputed): an older sample would
+#: evict them and cost an expm (about a millisecond) per control period.
+TABLE_SIZE = 4096
+#: The oldest sample the precomputed tables cover [s].
+MAX_SAMPLE_AGE = (TABLE_SIZE - 1) * TIME_QUANTUM
 #: The measurements checked for jumps (``gate`` of :meth:`KalmanEstimator.update`).
 GATED = ("touch_x", "touch_y")
 #: The filter's state: the plant's 10, then the gyro's bias along angular_velocity.x and .y.
@@ -134,8 +139,8 @@ class KalmanEstimator:
         self._density = np.diag(config.process_density() / s**2)
         self._augmented = np.zeros((n + m, n + m))
         self._augmented[:n, :n], self._augmented[:n, n:] = self.a, self.b
-        self._transition = lru_cache(maxsize=4096)(self._compute_transition)
-        self._noise = lru_cache(maxsize=4096)(self._compute_noise)
+        self._transition = lru_cache(maxsize=TABLE_SIZE)(self._compute_transition)
+        self._noise = lru_cache(maxsize=TABLE_SIZE)(self._compute_noise)
         # Every sample age and every period up to max_age: no expm while running (one
         # costs about a millisecond, the whole control period's budget).
         max_steps = round(max_age / TIME_QUANTUM)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import array
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 from ament_index_python.packages import get_package_share_directory
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException
+from pamplate_runtime.config import Range
+from pamplate_runtime.parameters import declare as declare_parameter
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -26,25 +26,14 @@ def declare(
     node: Node,
     defaults: dict[str, Any],
     describe: Callable[[str], tuple[str, str]],
+    ranges: Mapping[str, Range],
     optional_arrays: tuple[str, ...] = (),
 ) -> None:
-    """Declare every default (and the optional double arrays, unset unless overridden)."""
-    for name, value in defaults.items():
+    """Declare every default, with its unit, description and range; the optional double
+    arrays that the YAML leaves out are declared empty ("not given")."""
+    for name, value in {**{n: [] for n in optional_arrays}, **defaults}.items():
         unit, text = describe(name)
-        descriptor = ParameterDescriptor(name=name, description=f"{text} [{unit}]")
-        if isinstance(value, list):
-            value = [float(v) for v in value]
-        try:
-            node.declare_parameter(name, value, descriptor)
-        except InvalidParameterTypeException as error:
-            raise ValueError(
-                f"{name}: wrong type ({error}); write floating-point values with a decimal point"
-            ) from None
-    for name in optional_arrays:
-        if name not in defaults:
-            unit, text = describe(name)
-            descriptor = ParameterDescriptor(name=name, description=f"{text} [{unit}]")
-            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor)
+        declare_parameter(node, name, value, text, unit, bounds=ranges.get(name))
 
 
 def current(node: Node, names) -> dict[str, Any]:

@@ -8,6 +8,7 @@ from typing import Any
 
 from pamplate_sim.plant import PlantParams
 
+from pamplate_control import parameter_ranges
 from pamplate_control.feedforward import Feedforward
 from pamplate_control.trajectories import (
     Center,
@@ -76,6 +77,7 @@ def trajectory(values: Mapping[str, Any]) -> Trajectory:
     Every shape is built, so a bad value is refused even for a trajectory not selected.
     """
     check_names(values)
+    parameter_ranges.check(parameter_ranges.REFERENCE, values, describe)
     kind = values["trajectory"]
     if kind not in TRAJECTORIES:
         raise ValueError(f"trajectory must be one of {', '.join(TRAJECTORIES)}, got {kind!r}")

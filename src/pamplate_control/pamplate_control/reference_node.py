@@ -15,7 +15,7 @@ from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
-from pamplate_control import reference_config
+from pamplate_control import parameter_ranges, reference_config
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.node_parameters import current, declare, installed_defaults
 from pamplate_control.trajectories import Transition
@@ -27,7 +27,7 @@ class ReferenceNode(Node):
         super().__init__("reference", **kwargs)
         self.plant = declare_plant_parameters(self)
         defaults = installed_defaults("reference", "reference.yaml")
-        declare(self, defaults, reference_config.describe)
+        declare(self, defaults, reference_config.describe, parameter_ranges.REFERENCE)
         self._names = tuple(defaults)
         values = current(self, self._names)
         self.feedforward = feedforward_from_model(*linear_model(self.plant))

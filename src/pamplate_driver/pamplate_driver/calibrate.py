@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pamplate_runtime.params_files import node_key
 from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedSeq
 
@@ -124,7 +125,7 @@ def measure_gyro_bias(session: Session, seconds: float) -> tuple[float, float, f
 def run(config_path: Path, port: str | None, samples: int, still_seconds: float, connect_timeout: float) -> None:
     yaml = YAML()
     document = yaml.load(config_path.read_text())
-    params = document["driver"]["ros__parameters"]
+    params = document[node_key("driver")]["ros__parameters"]
     serial_values = dict(params["serial"])
     if port:
         serial_values["port"] = port

@@ -16,6 +16,7 @@ from ament_index_python.packages import get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_runtime.parameters import declare_dataclass_parameters, ros_parameters
+from pamplate_runtime.params_files import node_key
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
@@ -24,6 +25,7 @@ from pamplate_driver.bridge import Bridge, ImuSample, TouchSample
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
 from pamplate_driver.commands import CommandConfig, CommandRefused
 from pamplate_driver.link import LinkConfig
+from pamplate_driver.parameter_ranges import DRIVER
 from pamplate_msgs.msg import Touchscreen, ValveCommand
 
 WATCHDOG_PERIOD = 0.01  # [s] host watchdog check
@@ -38,17 +40,17 @@ def installed_driver_yaml() -> Path:
 class DriverNode(Node):
     def __init__(self) -> None:
         super().__init__("driver")
-        defaults = ros_parameters(installed_driver_yaml(), "driver")
+        defaults = ros_parameters(installed_driver_yaml(), node_key("driver"))
         declare_realtime_parameters(self, defaults)
         link = declare_dataclass_parameters(self, "serial", LinkConfig, defaults["serial"],
-                                            lambda c: self.bridge.link.reconfigure(c))
+                                            lambda c: self.bridge.link.reconfigure(c), DRIVER)
         commands = declare_dataclass_parameters(self, "commands", CommandConfig, defaults["commands"],
-                                                lambda c: self.bridge.set_commands(c))
+                                                lambda c: self.bridge.set_commands(c), DRIVER)
         touchscreen = declare_dataclass_parameters(self, "touchscreen", TouchscreenCalibration,
                                                    defaults["touchscreen"],
-                                                   lambda c: self.bridge.set_calibration(touchscreen=c))
+                                                   lambda c: self.bridge.set_calibration(touchscreen=c), DRIVER)
         imu = declare_dataclass_parameters(self, "imu", ImuCalibration, defaults["imu"],
-                                           lambda c: self.bridge.set_calibration(imu=c))
+                                           lambda c: self.bridge.set_calibration(imu=c), DRIVER)
         self.touch_pub = self.create_publisher(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, topics.TOUCHSCREEN.qos)
         self.imu_pub = self.create_publisher(topics.IMU.type, topics.IMU.name, topics.IMU.qos)
         self.diag_pub = self.create_publisher(topics.DIAGNOSTICS.type, topics.DIAGNOSTICS.name, topics.DIAGNOSTICS.qos)

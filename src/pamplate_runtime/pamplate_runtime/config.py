@@ -8,7 +8,7 @@ names the offending parameter ``<prefix>.<field>`` in every error.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -78,3 +78,48 @@ def check_values(prefix: str, config: Any, positive: tuple[str, ...], non_negati
     for name in non_negative:
         if getattr(config, name) < 0:
             raise ValueError(f"{qualified(prefix, name)} must be >= 0, got {getattr(config, name)}")
+
+
+@dataclass(frozen=True)
+class Range:
+    """Inclusive bounds of a parameter (each element of an array), in its unit."""
+
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        if not self.low <= self.high:
+            raise ValueError(f"empty range {self.low} to {self.high}")
+
+    def check(self, name: str, value: Any, unit: str = "") -> None:
+        """ValueError naming ``name`` unless every element of ``value`` is within the bounds;
+        TypeError if ``value`` is not a number or a list of numbers."""
+        try:
+            values = np.atleast_1d(np.asarray(value, dtype=float))
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a number or a list of numbers, got {value!r}") from None
+        if not np.all((values >= self.low) & (values <= self.high)):  # NaN fails too
+            unit = f" {unit}" if unit and unit != "-" else ""
+            raise ValueError(f"{name} must be within {self.low:g} to {self.high:g}{unit}, got {value!r}")
+
+
+#: What each parameter type must be written as (the type comes from the default).
+TYPE_HINTS = {
+    bool: "true or false",
+    int: "an integer (no decimal point)",
+    float: "a real number, written with a decimal point (e.g. 100.0, not 100)",
+    str: "a string (quoted if it looks like a number)",
+    list: "a list of real numbers, each with a decimal point (e.g. [1.0, 0.5])",
+}
+
+
+def type_error(name: str, value: Any, default: Any) -> ValueError:
+    """The error for ``value`` given to a parameter declared with ``default``: what it must be."""
+    return ValueError(f"{name} must be {TYPE_HINTS[type(default)]}, got {value!r}")
+
+
+def same_type(value: Any, default: Any) -> bool:
+    """Whether ROS would take ``value`` for a parameter declared with ``default``."""
+    if type(default) is list:
+        return isinstance(value, (list, tuple)) and all(type(v) is float for v in value)
+    return type(value) is type(default)

@@ -9,13 +9,15 @@ import sys
 import threading
 
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
-from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.config import NODE_PARAMETERS, Range
+from pamplate_runtime.parameters import check_given_parameters, declare
+from pamplate_runtime.params_files import params_file_paths, read_params_file
 
 #: The real-time parameters of the nodes on the control path (simulator, driver, controller).
 REALTIME_PRIORITY, CPU_WAKEUP_LATENCY = NODE_PARAMETERS
@@ -23,6 +25,8 @@ REALTIME_PRIORITY, CPU_WAKEUP_LATENCY = NODE_PARAMETERS
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 #: What rclpy raises for a value outside a declared parameter's range or type.
 BAD_DECLARATION = (InvalidParameterValueException, InvalidParameterTypeException)
+#: What rclpy.init raises when rcl refuses the arguments (a params file it cannot parse).
+RCLError = rclpy_implementation.RCLError
 
 _stop = threading.Event()
 
@@ -48,27 +52,25 @@ def stop_requested() -> bool:
 def declare_realtime_parameters(node, defaults: dict) -> None:
     """Declare ``realtime_priority`` and ``cpu_wakeup_latency``, taking their defaults out of
     ``defaults`` (the node's YAML)."""
-    node.declare_parameter(
+    declare(
+        node,
         REALTIME_PRIORITY,
         defaults.pop(REALTIME_PRIORITY),
-        ParameterDescriptor(
-            description="SCHED_FIFO priority (1-99) of every thread of the node, as ros2_control's "
-            "thread_priority; 0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); "
-            "without it: a warning",
-            read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
-        ),
+        "SCHED_FIFO priority (1-99) of every thread of the node, as ros2_control's thread_priority; "
+        "0 = normal scheduling. Needs root or an rtprio limit (docs/control.md); without it: a warning",
+        read_only=True,
+        bounds=Range(0, 99),
     )
-    node.declare_parameter(
+    declare(
+        node,
         CPU_WAKEUP_LATENCY,
         float(defaults.pop(CPU_WAKEUP_LATENCY)),
-        ParameterDescriptor(
-            description="[s] longest time an idle CPU may take to wake up while the node runs (Linux PM QoS, "
-            f"{PM_QOS_DEVICE}, as cyclictest does); 0 = idle CPUs poll instead of sleeping, negative = no "
-            "request. Needs write access to the device (docs/control.md); without it: a warning",
-            read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=1.0)],
-        ),
+        "longest time an idle CPU may take to wake up while the node runs (Linux PM QoS, "
+        f"{PM_QOS_DEVICE}, as cyclictest does); 0 = idle CPUs poll instead of sleeping, negative = no "
+        "request. Needs write access to the device (docs/control.md); without it: a warning",
+        "s",
+        read_only=True,
+        bounds=Range(-1.0, 1.0),
     )
 
 
@@ -150,26 +152,39 @@ def spin(node, step=None) -> None:
         executor.remove_node(node)
 
 
+def _refuse(name: str, reason: str, error: Exception) -> None:
+    """Say why the node cannot start, in one line, and exit 2."""
+    print(f"{name}: {reason}: {str(error).splitlines()[0] if str(error) else repr(error)}", file=sys.stderr)
+    rclpy.try_shutdown()
+    sys.exit(2)
+
+
 def run(name: str, make_node, args=None, before_destroy=None, step=None, start_errors=(ValueError,)) -> None:
     """The ``main`` of a node: init, build, spin until a signal, clean up.
 
-    A ``start_errors`` exception while building (a ValueError is a bad parameter), or
-    a value outside its parameter's declared range or type, is said with the node's
-    name, exit 2.
+    A params file that is missing or not a parameters file, a ``start_errors`` exception
+    while building (a ValueError is a bad parameter), a value outside its parameter's
+    declared range or type, a parameter given that the node does not declare or a file
+    without a section for it (pamplate_runtime.params_files) is said in one line with the
+    node's name, exit 2.
     ``before_destroy(node)`` runs before the node is destroyed, the context still valid
     unless something else shut it down (a safe state: neutral valves). ``step(node)``
     returns what :func:`spin` runs between polls, or None. The objects of the start-up
     are frozen out of garbage collection. A node that declared the real-time parameters
     runs with them, unless it never blocks.
     """
-    init_with_python_signals(args)
+    argv = sys.argv if args is None else list(args)
+    try:
+        for path in params_file_paths(argv):  # rcl's own refusal is a traceback
+            read_params_file(path)
+        init_with_python_signals(args)
+    except (ValueError, RCLError) as error:
+        _refuse(name, "bad parameter", error)
     try:
         node = make_node()
+        check_given_parameters(node, argv)
     except (*start_errors, *BAD_DECLARATION) as error:
-        reason = "bad parameter" if isinstance(error, (ValueError, *BAD_DECLARATION)) else "cannot start"
-        print(f"{name}: {reason}: {error}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
+        _refuse(name, "bad parameter" if isinstance(error, (ValueError, *BAD_DECLARATION)) else "cannot start", error)
     between_polls = None if step is None else step(node)
     keep_startup_objects_out_of_gc(node)
     latency = contextlib.nullcontext()

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import yaml
 from pamplate_runtime.config import check_values, doc, from_mapping
+from pamplate_runtime.params_files import node_key
 
 from pamplate_sim.plant import PlantParams, ball_on_plate
 
@@ -99,10 +100,10 @@ def load_sensor_configs(path: str | Path | None = None, node: str = "simulator")
     with open(path) as stream:
         document = yaml.safe_load(stream)
     try:
-        values = document[node]["ros__parameters"]
+        values = document[node_key(node)]["ros__parameters"]
         return TouchscreenConfig.from_mapping(values["touchscreen"]), ImuConfig.from_mapping(values["imu"])
     except (KeyError, TypeError):
-        raise ValueError(f"{path}: expected '{node}: ros__parameters:' with touchscreen: and imu:") from None
+        raise ValueError(f"{path}: expected '{node_key(node)}: ros__parameters:' with touchscreen: and imu:") from None
     except ValueError as error:
         raise ValueError(f"{path}: {error}") from None
 

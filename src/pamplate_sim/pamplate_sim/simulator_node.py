@@ -18,12 +18,14 @@ import pamplate_topics as topics
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
-from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, ros_parameters
+from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, refuse_unless, ros_parameters
+from pamplate_runtime.params_files import node_key
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
@@ -36,10 +38,10 @@ POLL_PERIOD = 1e-3
 class SimulatorNode(Node):
     def __init__(self) -> None:
         super().__init__("simulator")
-        defaults = ros_parameters(installed_config("pamplate_sim", "simulator.yaml"), "simulator")
+        defaults = ros_parameters(installed_config("pamplate_sim", "simulator.yaml"), node_key("simulator"))
         declare_realtime_parameters(self, defaults)
         own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
-        self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config)
+        self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config, SIMULATOR)
         params = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(p))
         touch = declare_dataclass_parameters(
             self,
@@ -47,10 +49,12 @@ class SimulatorNode(Node):
             TouchscreenConfig,
             defaults["touchscreen"],
             lambda c: self.rig.set_sensor_configs(touch=c),
+            SIMULATOR,
         )
         imu = declare_dataclass_parameters(
-            self, "imu", ImuConfig, defaults["imu"], lambda c: self.rig.set_sensor_configs(imu=c)
+            self, "imu", ImuConfig, defaults["imu"], lambda c: self.rig.set_sensor_configs(imu=c), SIMULATOR
         )
+        refuse_unless(self, VALVE_STEP, check_valve_step)
         seed = None if self.config.seed < 0 else self.config.seed
         self.rig = SimulatedRig(params, touch, imu, self.config, np.random.default_rng(seed))
 
