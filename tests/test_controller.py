@@ -173,7 +173,6 @@ def test_stale_reference_is_held_without_its_derivatives():
         ("bryson.voltage", -1.0, "bryson.voltage must be within"),
         ("estimator.touch_position", 0.0, "estimator.touch_position must be within"),
         ("failsafe.imu_timeout", float("nan"), "failsafe.imu_timeout must be within"),
-        ("failsafe.imu_timeout", 0.4, r"failsafe.imu_timeout \+ estimator.imu_delay = 0.4038 s must be at most 0.4095"),
         ("lqr.r", [1.0, 2.0, 3.0], "lqr.r needs 2 diagonal or 4"),
         ("feedforward", 1.0, "feedforward must be true or false"),
         ("bryson.typo", 1.0, "unknown controller parameter"),

@@ -165,8 +165,8 @@ def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
     try:
         return design_lqr(params, config.period, q, r)
     except ValueError as error:
-        cause = "plant.*" if "stabilizable" in str(error) else f"{q_name}, {r_name} and rate"
-        raise ValueError(f"no LQR design for these {cause}: {error}") from None
+        cause = "plant.*" if "stabilizable" in str(error) else f"{q_name}, {r_name}, rate and plant.*"
+        raise ValueError(f"no LQR design ({cause}): {error}") from None
 
 
 def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
