@@ -10,25 +10,28 @@ import pytest
 import yaml
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from pamplate_control import parameter_ranges as control_ranges
 from pamplate_control.config import ControllerConfig, check_sample_ages, design, read_controller_parameters
 from pamplate_control.estimator import MAX_SAMPLE_AGE, TABLE_SIZE, TIME_QUANTUM
 from pamplate_control.reference_config import PARAMETERS as REFERENCE_PARAMETERS
-from pamplate_driver import parameter_ranges as driver_ranges
 from pamplate_runtime.config import Range, same_type, type_error
 from pamplate_runtime.params_files import (
     check_known,
+    check_layering,
     check_sections,
     key_applies,
+    kind,
     nearest,
     node_key,
     params_file_paths,
     read_params_file,
 )
-from pamplate_sim import parameter_ranges as sim_ranges
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
+
+from pamplate_control import parameter_ranges as control_ranges
+from pamplate_driver import parameter_ranges as driver_ranges
+from pamplate_sim import parameter_ranges as sim_ranges
 
 token = st.text("abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8)
 namespace = st.lists(token, max_size=3).map(lambda parts: "".join(f"/{p}" for p in parts))
@@ -205,6 +208,21 @@ def test_a_file_must_hold_a_section_for_the_node(ns, name, other):
 def test_a_wrong_node_key_is_named(key, fqn, words):
     with pytest.raises(ValueError, match=words):
         check_sections({"c.yaml": {key: {"rate": 1.0}}}, fqn)
+
+
+VALUES = st.one_of(st.booleans(), st.integers(), finite, token, st.lists(finite, min_size=1, max_size=3),
+                   st.lists(st.integers(), min_size=1, max_size=3))
+
+
+@given(name=token, first=VALUES, second=VALUES)
+def test_a_value_rcl_dropped_for_its_type_is_named(name, first, second):
+    """rcl applied ``first``; a second file that gives the same parameter another type was dropped."""
+    files = {"a.yaml": {"/**": {name: first}}, "b.yaml": {node_key("n"): {name: second}, "/other": {name: "x"}}}
+    if kind(first) == kind(second):
+        check_layering(files, "/n", {name: first})
+    else:
+        with pytest.raises(ValueError, match=f"params file b.yaml: {name}: .* was dropped by rcl"):
+            check_layering(files, "/n", {name: first})
 
 
 NAMES = ["plant.ball_mass", "plant.ball_radius", "trajectory", "circle.radius", "circle.period", "rate"]

@@ -12,6 +12,7 @@ are stopped and the exit code is non-zero; Ctrl-C and SIGTERM stop them in order
 from __future__ import annotations
 
 import argparse
+import array
 import os
 import signal
 import sys
@@ -25,6 +26,8 @@ import rclpy
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 
 from pamplate_bringup import experiment_config, graph
@@ -42,6 +45,29 @@ POLL = 0.02              # [s]
 
 class RunFailed(Exception):
     """The run could not go on; the message says which node or event and why."""
+
+
+class BadParameters(RunFailed):
+    """A node refused its parameters (it exits 2) or runs without a value it was given: exit 2."""
+
+
+def unapplied_overrides(node: str, expected: dict[str, object], got: dict[str, object]) -> list[str]:
+    """What of ``expected`` (name -> value given) the node does not have in ``got``, one line
+    each. rcl keeps a params file's integer when a later file gives a real number under the
+    same key: the node then runs on the old value without a word."""
+    problems = []
+    for name, value in expected.items():
+        have = got.get(name)
+        have = list(have) if isinstance(have, (tuple, array.array)) else have
+        if have == value and type(have) is type(value):
+            continue
+        hint = ""
+        if isinstance(value, float) and isinstance(have, int) and not isinstance(have, bool):
+            hint = f"; it is an integer parameter: write {name}={round(value)}"
+        elif isinstance(value, int) and isinstance(have, float):
+            hint = f"; it is a real-valued parameter: write {name}={float(value)}"
+        problems.append(f"{node}:{name}={value!r} did not take effect (the node has {have!r}){hint}")
+    return problems
 
 
 def default_config_dir() -> Path:
@@ -140,7 +166,8 @@ class Launch:
         for process in self.supervisor.exited():
             process.finish()
             last = "\n".join(f"    {line}" for line in process.tail)
-            raise RunFailed(f"node {process.name} died ({describe_exit(process.poll())}); its last output:\n{last}")
+            refused = BadParameters if process.poll() == 2 else RunFailed  # node_runtime.run: a bad parameter
+            raise refused(f"node {process.name} died ({describe_exit(process.poll())}); its last output:\n{last}")
 
     def _wait(self, executor, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -165,6 +192,7 @@ class Launch:
                     if time.monotonic() > deadline:
                         raise RunFailed(f"{name} did not appear on the graph within {self.startup_timeout:g} s")
                     self._wait(executor, 0.05)
+            self._check_overrides(runner, executor, deadline)
             self._wait_until_up(runner, executor)
             if not self.stop_requested:
                 self._run_events(runner, executor)
@@ -173,6 +201,26 @@ class Launch:
             if runner is not None:
                 runner.destroy_node()
             rclpy.try_shutdown(context=context)
+
+    def _check_overrides(self, runner, executor, deadline: float) -> None:
+        """Ask every node for the values it was given (``--set``, ``--reference``, the scenario)."""
+        for spec in self.nodes:
+            if not spec.parameters or self.stop_requested:
+                continue
+            names = list(spec.parameters)
+            client = AsyncParameterClient(runner, spec.name)
+            if not client.wait_for_services(max(0.0, deadline - time.monotonic())):
+                raise RunFailed(f"{spec.name} offers no parameter services")
+            future = client.get_parameters(names)
+            while not future.done() and not self.stop_requested:
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{spec.name} did not answer get_parameters within {self.startup_timeout:g} s")
+                self._wait(executor, POLL)
+            if future.done():
+                got = dict(zip(names, (parameter_value_to_python(v) for v in future.result().values), strict=True))
+                problems = unapplied_overrides(spec.name, dict(spec.parameters), got)
+                if problems:
+                    raise BadParameters("; ".join(problems))
 
     def _wait_until_up(self, runner, executor) -> None:
         names = [spec.name for spec in self.nodes]
@@ -274,9 +322,11 @@ def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scen
         (run_dir / "experiment.yaml").write_text(experiment_config.dump(record))
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, launch.request_stop)
-    failure = None
+    failure, code = None, 1
     try:
         launch.run()
+    except BadParameters as error:
+        failure, code = str(error), 2
     except RunFailed as error:
         failure = str(error)
     except Exception as error:  # noqa: BLE001 - whatever it was, the nodes must still be stopped
@@ -294,7 +344,7 @@ def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scen
         finish_recording(run_dir / "bag", run_dir / "report", supervisor, write_report=not args.no_report)
     if failure:
         supervisor.say(f"FAILED: {failure}")
-        return 1
+        return code
     return 0
 
 

@@ -16,7 +16,9 @@ import pamplate_topics
 import rclpy
 import yaml
 from ament_index_python.packages import get_package_share_directory
+from pamplate_runtime.config import Range
 from pamplate_runtime.node_runtime import run
+from pamplate_runtime.parameters import declare
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -28,6 +30,7 @@ from pamplate_bringup.experiment_config import runs_dir
 #: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
 QUEUE_DEPTH = 200
 DISCOVERY_PERIOD = 0.1  # [s]
+CHUNK_PERIOD = Range(0.01, 60.0)  # [s] a flush per chunk: more often costs CPU, less often risks more
 
 
 def type_name(msg_type: type) -> str:
@@ -58,10 +61,8 @@ class Recorder(Node):
         topics = self.declare_parameter(
             "topics", [t.name for t in pamplate_topics.ALL], ParameterDescriptor(
                 description="topics to record, names from the pamplate topic contract", read_only=True)).value
-        chunk_period = self.declare_parameter(
-            "chunk_period", 0.5, ParameterDescriptor(
-                description="[s] the bag file is flushed at least this often: what a kill -9 can lose",
-                read_only=True)).value
+        chunk_period = declare(self, "chunk_period", 0.5, "the bag file is flushed at least this often: what a "
+                               "kill -9 can lose", "s", read_only=True, bounds=CHUNK_PERIOD)
         experiment = self.declare_parameter(
             "experiment_config", "", ParameterDescriptor(
                 description="YAML file describing the experiment (written by the launcher), stored with the bag",
@@ -69,8 +70,6 @@ class Recorder(Node):
         unknown = [name for name in topics if name not in contract]
         if unknown:
             raise ValueError(f"parameter 'topics': not in the pamplate topic contract: {unknown}")
-        if not chunk_period > 0:
-            raise ValueError(f"parameter 'chunk_period' must be > 0 s, got {chunk_period}")
         self.wanted = {self.resolve_topic_name(name): contract[name] for name in topics}
 
         self.path = Path(output) if output else runs_dir() / datetime.now().strftime("pamplate_%Y%m%d_%H%M%S")

@@ -29,7 +29,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pamplate_runtime.config import Range, qualified, same_type, type_error
-from pamplate_runtime.params_files import check_known, check_sections, params_file_paths, read_params_file
+from pamplate_runtime.params_files import (
+    check_known,
+    check_layering,
+    check_sections,
+    params_file_paths,
+    read_params_file,
+)
 
 T = TypeVar("T")
 
@@ -80,9 +86,10 @@ def declare(node: Node, name: str, default: Any, description: str, unit: str = "
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(bounds.low), to_value=bounds.high)]
     elif bounds is not None and type(default) is int:
         descriptor.integer_range = [IntegerRange(from_value=int(bounds.low), to_value=int(bounds.high), step=1)]
-    if default == [] and given is None:
+    if default == []:  # rclpy would take [] for a byte array
         node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor)
-        node.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])])
+        if given is None:
+            node.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])])
     else:
         node.declare_parameter(name, default, descriptor)
     return _plain(node.get_parameter(name).value)
@@ -172,11 +179,14 @@ def refuse_unless(node: Node, names: tuple[str, ...], check: Callable[[Mapping[s
 
 def check_given_parameters(node: Node, argv: list[str]) -> None:
     """Refuse what rcl would ignore: a params file without a section for this node (or with a
-    key meant for it that does not apply), and any parameter given that the node never
-    declared (a misspelt name). ValueError in one line, naming the nearest valid name."""
+    key meant for it that does not apply), any parameter given that the node never
+    declared (a misspelt name, said with the nearest valid one), and a value rcl dropped
+    because an earlier file gave the parameter another type. ValueError in one line."""
     name = node.get_fully_qualified_name()
-    check_sections({path: read_params_file(path) for path in params_file_paths(argv)}, name)
+    files = {path: read_params_file(path) for path in params_file_paths(argv)}
+    check_sections(files, name)
     check_known(set(node._parameter_overrides), set(node._parameters), name)
+    check_layering(files, name, {n: _plain(p.value) for n, p in node._parameter_overrides.items()})
 
 
 def _plain(value: Any) -> Any:

@@ -104,6 +104,36 @@ def check_sections(files: Mapping[str, Mapping[str, Mapping[str, Any]]], fully_q
                              f"(keys: {', '.join(sections)}); key it '/**/{name}'")
 
 
+#: How to write a value of each kind.
+AS = {"int": "an integer (no decimal point)", "float": "a real number (with a decimal point)",
+      "bool": "true or false", "str": "a string"}
+
+
+def kind(value: Any) -> str:
+    """The ROS parameter type a YAML value becomes: bool, int, float, str, or a list of one."""
+    if isinstance(value, (list, tuple)):
+        return f"list of {kind(value[0])}" if value else "list"
+    return type(value).__name__
+
+
+def check_layering(files: Mapping[str, Mapping[str, Mapping[str, Any]]], fully_qualified_name: str,
+                   applied: Mapping[str, Any]) -> None:
+    """ValueError if a file gives a parameter a value of another type than the one rcl applied:
+    rcl keeps an earlier file's integer when a later file layers a real number on it (and
+    the node would run on the earlier value without a word)."""
+    for path, sections in files.items():
+        for key, parameters in sections.items():
+            if not key_applies(key, fully_qualified_name):
+                continue
+            for name, value in parameters.items():
+                if name not in applied or [] in (value, applied[name]):  # an empty list has no element type
+                    continue
+                have = kind(applied[name])
+                if kind(value) != have:
+                    raise ValueError(f"params file {path}: {name}: {value!r} ({kind(value)}) was dropped by rcl, which "
+                                     f"kept {applied[name]!r} ({have}) from another file: write {AS.get(have, have)}")
+
+
 def nearest(name: str, candidates: Iterable[str]) -> str | None:
     """The candidate most like ``name`` (difflib): a close one, else the closest under the
     same dotted prefix (``circle.raduis`` -> ``circle.radius``); None if neither."""
