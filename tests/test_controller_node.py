@@ -19,11 +19,11 @@ def node(ros_domain):
 @pytest.mark.parametrize(
     "parameter, reason",
     [
-        (Parameter("bryson.voltage", value=-1.0), "bryson.voltage must be a positive"),
+        (Parameter("bryson.voltage", value=-1.0), "Parameter bryson.voltage out of range"),
         (Parameter("lqr.r", value=[-1.0, 1.0]), "R must be positive definite"),
         (Parameter("lqr.q", value=[1.0] * 9), "lqr.q needs 10 diagonal or 100"),
-        (Parameter("rate", value=0.0), "rate must be a positive"),
-        (Parameter("estimator.gyro_rate", value=0.0), "estimator.gyro_rate must be positive"),
+        (Parameter("rate", value=0.0), "Parameter rate out of range"),
+        (Parameter("estimator.gyro_rate", value=0.0), "Parameter estimator.gyro_rate out of range"),
     ],
 )
 def test_bad_change_is_refused_with_the_reason_and_the_gains_stay(node, parameter, reason):

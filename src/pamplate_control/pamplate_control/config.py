@@ -120,7 +120,7 @@ class ControllerConfig:
 def check_sample_ages(config: ControllerConfig) -> None:
     """The oldest sample the fail-safe accepts (its timeout, plus the IMU's lag) must be
     within the estimator's precomputed tables (:data:`MAX_SAMPLE_AGE`): each 0.1 ms more
-    costs about 5 ms of start-up, and past the tables an expm per control period."""
+    costs about 0.5 ms of start-up CPU, and past the tables an expm per control period."""
     f, delay = config.failsafe, config.estimator.imu_delay
     for name in ("touchscreen_timeout", "imu_timeout"):
         age = getattr(f, name) + delay
