@@ -10,9 +10,16 @@ import pytest
 import yaml
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from pamplate_control.config import ControllerConfig, check_sample_ages, design, read_controller_parameters
+from pamplate_control.config import (
+    ControllerConfig,
+    check_sample_ages,
+    design,
+    read_controller_parameters,
+    read_parameters,
+)
 from pamplate_control.estimator import MAX_SAMPLE_AGE, TABLE_SIZE, TIME_QUANTUM
 from pamplate_control.reference_config import PARAMETERS as REFERENCE_PARAMETERS
+from pamplate_control.reference_config import trajectory as reference_trajectory
 from pamplate_runtime.config import Range, same_type, type_error
 from pamplate_runtime.params_files import (
     check_known,
@@ -309,6 +316,19 @@ def test_the_controller_config_enforces_the_ranges(name, factor):
         return
     with pytest.raises(ValueError, match=f"{name.replace('.', '[.]')} must be within"):
         ControllerConfig.from_parameters(values)
+
+
+REFERENCE_VALUES = read_parameters(CONFIG / "reference.yaml", "reference")
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(sorted(control_ranges.REFERENCE)), value=st.one_of(finite, st.integers(-10**6, 10**6)))
+def test_the_reference_config_enforces_the_ranges(name, value):
+    bounds = control_ranges.REFERENCE[name]
+    value = int(value) if isinstance(REFERENCE_VALUES[name], int) else float(value)
+    assume(not bounds.low <= value <= bounds.high)
+    with pytest.raises(ValueError, match=f"{name.replace('.', '[.]')} must be within"):
+        reference_trajectory({**REFERENCE_VALUES, name: value})
 
 
 @pytest.mark.parametrize("name, value, culprit", [
