@@ -270,11 +270,11 @@ def test_configured_rates_are_the_published_rates(tmp_path):
 @pytest.mark.parametrize(
     "parameter, words",
     [
-        ("plant.ball_mass:=-0.067", "plant.ball_mass must be positive"),
-        ("plant.valve_time_constant:=0.0", "plant.valve_time_constant must be positive"),
-        ("imu.lowpass_cutoff:=.nan", "imu.lowpass_cutoff must be finite"),
-        ("plant.plate_mass:=3", "plant.plate_mass: wrong type"),
-        ("real_time_factor:=-2.0", "real_time_factor must be >= 0"),
+        ("plant.ball_mass:=-0.067", "plant.ball_mass must be within 0.001 to 2 kg"),
+        ("plant.valve_time_constant:=0.0", "plant.valve_time_constant must be within"),
+        ("imu.lowpass_cutoff:=.nan", "imu.lowpass_cutoff must be within"),
+        ("plant.plate_mass:=3", "plant.plate_mass must be a real number"),
+        ("real_time_factor:=-2.0", "real_time_factor must be within 0 to 100"),
     ],
 )
 def test_bad_parameter_stops_the_node_naming_it(tmp_path, parameter, words):
