@@ -46,3 +46,9 @@ controller:
       warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
       reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives
       position_jump: 0.02        # [m] a touchscreen jump this large restarts the estimator
+      # Set-points are refused (the last good one is kept) when, over reference_timeout, they
+      # come closer to a plate edge than this or need more plate angle than max_plate_angle or
+      # more feedforward voltage than the valves have. The reference node plans within its own,
+      # tighter limits (config/reference.yaml): these are the controller's last line.
+      reference_edge_margin: 0.02  # [m] ball centre to plate edge (ball radius 13 mm)
+      max_plate_angle: 0.15      # [rad] 15 mm of muscle stroke at the 0.1 m lever arm (about 20 mm each way at 10 % initial contraction)

@@ -19,7 +19,7 @@ driver:
     commands:
       host_timeout: 0.05           # [s] no valid valve command this long: the driver sends neutral
       firmware_timeout: 0.1        # [s] the firmware's own watchdog (20-1000 ms), later than the host's
-      max_age: 0.1                 # [s] refuse commands stamped longer ago (or ahead) than this
+      max_age: 0.1                 # [s] refuse commands stamped longer ago than this (or > 10 ms ahead)
     touchscreen:
       # Plate coordinates of the four calibration marks, in the order
       # (-x,-y), (+x,-y), (+x,+y), (-x,+y): 20 mm in from each edge of the 360 x 290 mm plate.

@@ -15,6 +15,7 @@ simulator:
     cpu_wakeup_latency: 0.0
     integration_step: 5.0e-3     # [s] largest RK4 step (at most 5 ms); the plant steps from event to event
     command_timeout: 0.05        # [s] a valve command is held this long, then valves neutral (as the driver's host watchdog)
+    command_max_age: 0.1         # [s] refuse commands stamped longer ago (or > 10 ms ahead), as the driver's commands.max_age
     diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages
     seed: -1                     # noise seed; -1 draws a fresh one
     initial_x: 0.0               # [m] ball position after start-up and sim/reset

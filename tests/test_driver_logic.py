@@ -31,10 +31,11 @@ def test_stale_and_future_commands_are_refused():
     gate = CommandGate(CONFIG, 0.0, 10.0)
     with pytest.raises(CommandRefused, match="commands.max_age"):
         gate.accept(6.0, 6.0, 1, 0, 150 * MS)
-    with pytest.raises(CommandRefused):
+    with pytest.raises(CommandRefused, match="ahead of this node's clock"):
         gate.accept(6.0, 6.0, 2, 300 * MS, 150 * MS)
     assert gate.accept(6.0, 6.0, 3, 100 * MS, 150 * MS) == Command(6000, 6000, 3)
-    assert gate.counters.stale == 2
+    assert gate.accept(6.0, 6.0, 4, 155 * MS, 150 * MS) == Command(6000, 6000, 4)  # within the skew allowance
+    assert gate.counters.stale == 1 and gate.counters.future == 1
 
 
 def test_watchdog_sends_neutral_once_after_the_host_timeout():

@@ -15,6 +15,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from pamplate_runtime.stamps import Refusal, Refusals, check_age
 from pamplate_sim.plant import PlantParams
 
 from pamplate_control import failsafe
@@ -29,7 +30,7 @@ JUMP_SIGMAS = 10.0
 
 #: Faults after which the estimate means nothing any more: the estimator restarts. A stale
 #: sensor alone does not: the model carries the estimate through the gap.
-RESTART_FAULTS = failsafe.FAULT_BALL_LIFTED | failsafe.FAULT_NON_FINITE
+RESTART_FAULTS = failsafe.FAULT_BALL_LIFTED | failsafe.FAULT_NON_FINITE | failsafe.FAULT_CONFLICTING_PUBLISHERS
 #: [s] longest sensor outage the estimate is carried through before it restarts.
 MAX_COAST = 0.5
 
@@ -38,6 +39,15 @@ _row, _column = np.indices((ORDER + 1, ORDER + 1))
 _TAYLOR_ORDER = np.maximum(_column - _row, 0)
 _TAYLOR_FACTORIAL = np.array([[math.factorial(n) for n in row] for row in _TAYLOR_ORDER], dtype=float)
 _TAYLOR_UPPER = (_column >= _row).astype(float)
+#: Refusal kind of a set-point beyond the plate or the actuators (besides the stamps' kinds).
+INFEASIBLE = "infeasible"
+#: Points of the carried-forward set-point (over failsafe.reference_timeout) a new one is checked at.
+REFERENCE_CHECKS = 9
+
+
+def _taylor(h: np.ndarray) -> np.ndarray:
+    """(M, ORDER+1, ORDER+1): derivatives at t + h[m] from those at t (the series of :meth:`_reference_at`)."""
+    return np.maximum(h, 0.0)[:, None, None] ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER
 
 
 @dataclass
@@ -56,9 +66,12 @@ class Command:
 
 @dataclass
 class _Samples:
+    received: list = field(default_factory=list)  # (stamp, arguments): not yet checked against the clock
     pending: list = field(default_factory=list)  # (stamp, measurement name, value)
     last_stamp: float | None = None
     finite: bool = True
+    refusals: Refusals = field(default_factory=Refusals)
+    refused: str | None = None  # the latest refusal since the newest accepted sample
 
 
 class ControlLoop:
@@ -73,9 +86,24 @@ class ControlLoop:
     ):
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
         self.config, self.use_feedforward = config, use_feedforward
-        self._touch, self._imu = _Samples(), _Samples()
+        self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
+        self._conflicts: tuple[int, list[str]] = (0, [])  # failsafe.publisher_faults of the graph
+        half = min(params.plate_width, params.plate_length) / 2
+        if not config.reference_edge_margin < half:
+            raise ValueError(
+                f"failsafe.reference_edge_margin must be below half the plate ({half} m), "
+                f"got {config.reference_edge_margin}"
+            )
+        self.reference_limits = failsafe.ReferenceLimits(
+            params.plate_width / 2 - config.reference_edge_margin,
+            params.plate_length / 2 - config.reference_edge_margin,
+            config.max_plate_angle,
+            params.valve_min_voltage - params.valve_neutral_voltage,
+            params.valve_max_voltage - params.valve_neutral_voltage,
+        )
+        self._reference_window = _taylor(np.linspace(0.0, config.reference_timeout, REFERENCE_CHECKS))
         self._applied = np.zeros(2)  # [V off neutral] command held since the last period
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (since [s], applied), newest first
         self._running_since: float | None = None  # estimator start time; None while reset
@@ -85,26 +113,78 @@ class ControlLoop:
 
     # Samples ------------------------------------------------------------------------
 
+    # Every input waits in ``received`` until the next period checks its stamp against
+    # the clock (:meth:`_accept`): the receiver's time, in both directions.
+
     def touchscreen(self, x_stamp: float, y_stamp: float, touching: bool, x: float, y: float) -> None:
+        self._touch.received.append((max(x_stamp, y_stamp), (x_stamp, y_stamp, touching, x, y)))
+
+    def imu(self, stamp: float, gyro, accel) -> None:
+        """``gyro`` [rad/s] and ``accel`` [m/s^2]: (x, y, z) in the IMU frame (REP-103)."""
+        self._imu.received.append((stamp, (stamp, gyro, accel)))
+
+    def reference(self, stamp: float, derivatives: np.ndarray) -> None:
+        """Set-point for ``stamp``: (ORDER+1, 2) position and its derivatives up to the snap."""
+        self._references.received.append((stamp, (stamp, derivatives)))
+
+    def set_publisher_counts(self, others: dict[str, int]) -> None:
+        """Publishers of failsafe.SINGLE_PUBLISHER_TOPICS besides this controller (from the graph)."""
+        self._conflicts = failsafe.publisher_faults(others)
+
+    @property
+    def refusals(self) -> dict[str, Refusals]:
+        """Inputs refused so far, by input."""
+        return {"touchscreen": self._touch.refusals, "imu": self._imu.refusals, "reference": self._references.refusals}
+
+    def _accept(self, now: float) -> None:
+        """Take the inputs received since the last period whose stamps (and set-points) pass."""
+        f = self.config
+        for samples, take, what, limit, name in (
+            (self._touch, self._take_touch, "touchscreen sample", f.touchscreen_timeout, "touchscreen_timeout"),
+            (self._imu, self._take_imu, "IMU sample", f.imu_timeout, "imu_timeout"),
+            (self._references, self._take_reference, "reference", f.reference_timeout, "reference_timeout"),
+        ):
+            for stamp, arguments in samples.received:
+                refusal = check_age(what, now - stamp, limit, f"failsafe.{name}")
+                if refusal is None:
+                    reason = take(*arguments)
+                    if reason is None:
+                        samples.refused = None
+                        continue
+                    refusal = Refusal(INFEASIBLE, reason)
+                samples.refused = samples.refusals.add(refusal).reason
+            samples.received.clear()
+
+    def _take_touch(self, x_stamp: float, y_stamp: float, touching: bool, x: float, y: float) -> None:
         self._touching = bool(touching)
-        self._touch.last_stamp = max(x_stamp, y_stamp)
+        self._touch.last_stamp = max(x_stamp, y_stamp, self._touch.last_stamp or -math.inf)
         self._touch.finite = not touching or (math.isfinite(x) and math.isfinite(y))
         if touching and self._touch.finite:
             self._touch.pending += [(x_stamp, "touch_x", x), (y_stamp, "touch_y", y)]
 
-    def imu(self, stamp: float, gyro, accel) -> None:
-        """``gyro`` [rad/s] and ``accel`` [m/s^2]: (x, y, z) in the IMU frame (REP-103)."""
+    def _take_imu(self, stamp: float, gyro, accel) -> None:
         values = (("gyro_x", gyro[0]), ("gyro_y", gyro[1]), ("accel_x", accel[0]), ("accel_y", accel[1]))
-        self._imu.last_stamp = stamp
+        self._imu.last_stamp = max(stamp, self._imu.last_stamp or -math.inf)
         self._imu.finite = all(math.isfinite(v) for v in (*gyro, *accel))
         if self._imu.finite:
             # The sensor's low-pass filter shows the plate as it was about imu_delay earlier.
             seen = stamp - self.estimator.config.imu_delay
             self._imu.pending += [(seen, name, value) for name, value in values]
 
-    def reference(self, stamp: float, derivatives: np.ndarray) -> None:
-        """Set-point for ``stamp``: (ORDER+1, 2) position and its derivatives up to the snap."""
-        self._reference = (stamp, np.asarray(derivatives, dtype=float).reshape(ORDER + 1, 2))
+    def _take_reference(self, stamp: float, derivatives) -> str | None:
+        """Use the set-point unless it asks more than the rig can give over the time it may be
+        carried forward (then the reason); a non-finite one is taken, and faults in :meth:`step`."""
+        d = np.asarray(derivatives, dtype=float).reshape(ORDER + 1, 2)
+        if np.all(np.isfinite(d)):
+            window = self._reference_window @ d  # (M, ORDER+1, 2)
+            states = np.einsum("kij,mkj->mi", self.feedforward.state_gain, window)
+            inputs = np.einsum("kij,mkj->mi", self.feedforward.input_gain, window)
+            reason = failsafe.reference_refusal(window[:, 0], states[:, [4, 6]], inputs, self.reference_limits)
+            if reason is not None:
+                return f"{reason} (failsafe.reference_edge_margin, failsafe.max_plate_angle, valve range)"
+        if self._reference is None or stamp >= self._reference[0]:
+            self._reference = (stamp, d)
+        return None
 
     @property
     def design(self) -> LqrDesign:
@@ -119,15 +199,17 @@ class ControlLoop:
     def step(self, now: float) -> Command:
         dt = 0.0 if self._last_step is None else now - self._last_step
         self._last_step = now
+        self._accept(now)
         derivatives = self._reference_at(now)
         faults, reasons = failsafe.assess(
             now,
             self.config,
-            failsafe.SensorView(self._touch.last_stamp, self._touch.finite),
-            failsafe.SensorView(self._imu.last_stamp, self._imu.finite),
+            failsafe.SensorView(self._touch.last_stamp, self._touch.finite, self._touch.refused),
+            failsafe.SensorView(self._imu.last_stamp, self._imu.finite, self._imu.refused),
             self._touching,
             bool(np.all(np.isfinite(derivatives))),
         )
+        faults, reasons = faults | self._conflicts[0], reasons + self._conflicts[1]
         if faults:
             if self._outage_since is None:
                 self._outage_since = now

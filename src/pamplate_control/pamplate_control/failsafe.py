@@ -7,7 +7,11 @@ plain integers so that this module stays importable without the message package)
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+
+import numpy as np
+from pamplate_runtime.stamps import clock_hint
 
 MODE_WAITING = 0
 MODE_ACTIVE = 1
@@ -18,6 +22,7 @@ FAULT_IMU_STALE = 2
 FAULT_BALL_LIFTED = 4
 FAULT_NON_FINITE = 8
 FAULT_BALL_OFF_PLATE = 16
+FAULT_CONFLICTING_PUBLISHERS = 32
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,12 @@ class FailsafeConfig:
             "description": "a touchscreen reading this far (and 10 sigma) from the estimate restarts the estimator",
         }
     )
+    reference_edge_margin: float = field(
+        metadata={"unit": "m", "description": "a set-point closer than this to a plate edge is refused"}
+    )
+    max_plate_angle: float = field(
+        metadata={"unit": "rad", "description": "a set-point whose feedforward needs a larger plate angle is refused"}
+    )
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -54,8 +65,9 @@ class FailsafeConfig:
 class SensorView:
     """What the controller knows about one sensor at decision time."""
 
-    last_stamp: float | None  # [s] sample time of the newest sample, None if never received
+    last_stamp: float | None  # [s] sample time of the newest accepted sample, None if none yet
     finite: bool  # the newest sample has only finite values
+    refused: str | None = None  # why the latest sample was refused, if it came after the newest accepted one
 
 
 def assess(
@@ -72,12 +84,14 @@ def assess(
         (touchscreen, config.touchscreen_timeout, FAULT_TOUCHSCREEN_STALE, "touchscreen"),
         (imu, config.imu_timeout, FAULT_IMU_STALE, "IMU"),
     ):
+        refused = f" (last sample refused: {view.refused})" if view.refused else ""
         if view.last_stamp is None:
             faults |= bit
-            reasons.append(f"no {label} data yet")
+            reasons.append(f"no {label} data yet{refused}")
         elif now - view.last_stamp > timeout:
             faults |= bit
-            reasons.append(f"{label} data {now - view.last_stamp:.3f} s old (limit {timeout:.3f} s)")
+            age = now - view.last_stamp
+            reasons.append(f"{label} data {age:.3f} s old (limit {timeout:.3f} s){clock_hint(age)}{refused}")
         elif not view.finite:
             faults |= FAULT_NON_FINITE
             reasons.append(f"non-finite {label} sample")
@@ -98,3 +112,44 @@ def estimate_faults(estimate, half_width: float, half_length: float) -> tuple[in
     if abs(x) > half_width or abs(y) > half_length:
         return FAULT_BALL_OFF_PLATE, [f"estimated ball at ({x:.3f}, {y:.3f}) m is off the plate"]
     return 0, []
+
+
+#: Topics a rig has one publisher of besides the controller; a second one is a second rig
+#: (or a bag replay) on the same domain.
+SINGLE_PUBLISHER_TOPICS = ("reference", "touchscreen", "imu", "valve_command")
+
+
+def publisher_faults(others: Mapping[str, int]) -> tuple[int, list[str]]:
+    """``others``: topic -> publishers on it besides this controller; more than one is a fault."""
+    crowded = {topic: n for topic, n in others.items() if n > 1}
+    if not crowded:
+        return 0, []
+    listed = ", ".join(f"{n} on {topic}" for topic, n in sorted(crowded.items()))
+    return FAULT_CONFLICTING_PUBLISHERS, [f"conflicting publishers ({listed}): a second rig on this ROS domain?"]
+
+
+@dataclass(frozen=True)
+class ReferenceLimits:
+    """What a set-point may ask of the rig (derived from the plant and FailsafeConfig)."""
+
+    half_width: float  # [m] largest |x| of the ball centre: plate half width minus the margin
+    half_length: float  # [m] largest |y|
+    max_angle: float  # [rad] largest plate angle the feedforward may need
+    input_low: float  # [V off neutral] valve range
+    input_high: float
+
+
+def reference_refusal(positions, angles, inputs, limits: ReferenceLimits) -> str | None:
+    """Why a set-point is refused, or None: ``positions``, ``angles`` (plate angle x, y) and
+    feedforward ``inputs`` (M, 2) over the time it may be carried forward."""
+    for what, values, low, high, unit in (
+        ("x", positions[:, 0], -limits.half_width, limits.half_width, "m"),
+        ("y", positions[:, 1], -limits.half_length, limits.half_length, "m"),
+        ("plate angle", np.abs(angles), 0.0, limits.max_angle, "rad"),
+        ("feedforward voltage off neutral", inputs, limits.input_low, limits.input_high, "V"),
+    ):
+        worst_low, worst_high = np.min(values), np.max(values)
+        if worst_low < low or worst_high > high:
+            worst = worst_high if worst_high > high else worst_low
+            return f"set-point {what} {worst:.4g} {unit} is outside [{low:.4g}, {high:.4g}] {unit}"
+    return None

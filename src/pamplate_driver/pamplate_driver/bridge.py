@@ -168,6 +168,7 @@ class Bridge:
             ("commands clamped", str(self.gate.counters.clamped)),
             ("commands refused (non-finite)", str(self.gate.counters.non_finite)),
             ("commands refused (stale)", str(self.gate.counters.stale)),
+            ("commands refused (future)", str(self.gate.counters.future)),
             ("host watchdog neutral", str(self.gate.counters.watchdog_neutral)),
             ("firmware faults", ", ".join(f"{k}: {v}" for k, v in sorted(self.faults.items()))),
         ]

@@ -1,8 +1,10 @@
 """Valve commands from ROS to the wire: checks, clamping and the host watchdog.
 
-No ROS here. A command with a NaN/Inf voltage or a stamp older than ``max_age`` is
-refused (the valves keep the previous, still fresh, command until the watchdog
-acts); one outside the valve range is clamped. When no command has been accepted
+No ROS here. A command with a NaN/Inf voltage, a stamp older than ``max_age`` or
+ahead of the host clock by more than the clock-skew allowance is refused by the rule
+the simulator applies too (:func:`pamplate_runtime.stamps.check_command`); the valves
+keep the previous, still fresh, command until the watchdog acts. One outside the valve
+range is clamped. When no command has been accepted
 for ``host_timeout`` the watchdog sends neutral once, before the firmware's own
 watchdog (``firmware_timeout``) would.
 """
@@ -13,6 +15,8 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from pamplate_runtime.stamps import FUTURE, NON_FINITE, OLD, check_command
 
 from pamplate_driver.protocol import Command
 
@@ -29,7 +33,7 @@ class CommandConfig:
 
     host_timeout: float = field(metadata=_meta("send neutral when no valid command came for this long", "s"))
     firmware_timeout: float = field(metadata=_meta("the firmware's own command watchdog (20-1000 ms)", "s"))
-    max_age: float = field(metadata=_meta("refuse commands whose header stamp is older (or newer) than this", "s"))
+    max_age: float = field(metadata=_meta("refuse commands whose header stamp is older than this", "s"))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> CommandConfig:
@@ -53,7 +57,8 @@ class CommandCounters:
     accepted: int = 0
     clamped: int = 0
     non_finite: int = 0
-    stale: int = 0
+    stale: int = 0  # stamped longer ago than max_age
+    future: int = 0  # stamped ahead of the host clock beyond the clock-skew allowance
     watchdog_neutral: int = 0  # times the host watchdog sent neutral
 
 
@@ -71,15 +76,13 @@ class CommandGate:
 
     def accept(self, valve_x: float, valve_y: float, sequence: int, stamp_ns: int, now_ns: int) -> Command:
         """The wire command for a ValveCommand; CommandRefused if it must not be sent."""
-        if not (math.isfinite(valve_x) and math.isfinite(valve_y)):
-            self.counters.non_finite += 1
-            raise CommandRefused(f"valve command {sequence} is not finite ({valve_x}, {valve_y})")
-        age = (now_ns - stamp_ns) * 1e-9
-        if abs(age) > self.config.max_age:
-            self.counters.stale += 1
-            raise CommandRefused(
-                f"valve command {sequence} is {age:.3f} s old (commands.max_age {self.config.max_age} s)"
-            )
+        refusal = check_command(
+            valve_x, valve_y, sequence, stamp_ns, now_ns, self.config.max_age, "commands.max_age"
+        )
+        if refusal is not None:
+            counter = {NON_FINITE: "non_finite", OLD: "stale", FUTURE: "future"}[refusal.kind]
+            setattr(self.counters, counter, getattr(self.counters, counter) + 1)
+            raise CommandRefused(refusal.reason)
         clamped = [min(max(v, self.min_voltage), self.max_voltage) for v in (valve_x, valve_y)]
         if clamped != [valve_x, valve_y]:
             self.counters.clamped += 1

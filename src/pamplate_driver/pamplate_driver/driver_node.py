@@ -16,6 +16,7 @@ from ament_index_python.packages import get_package_share_directory
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_runtime.parameters import declare_dataclass_parameters, ros_parameters
+from pamplate_runtime.stamps import to_ns
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
@@ -73,7 +74,7 @@ class DriverNode(Node):
 
     def on_command(self, msg: ValveCommand) -> None:
         try:
-            self.bridge.command(msg.valve_x, msg.valve_y, msg.sequence, Time.from_msg(msg.header.stamp).nanoseconds)
+            self.bridge.command(msg.valve_x, msg.valve_y, msg.sequence, to_ns(msg.header.stamp))
         except CommandRefused as refused:
             self.get_logger().warning(str(refused), throttle_duration_sec=1.0)
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from pamplate_runtime.config import check_values, doc, from_mapping
+from pamplate_runtime.stamps import NON_FINITE, Refusal, Refusals, check_command
 
 from pamplate_sim.batch import MAX_STEP, BatchPlant
 from pamplate_sim.plant import STATE_SIZE, PlantParams
@@ -34,6 +35,9 @@ class SimulatorConfig:
     )
     integration_step: float = field(metadata=doc("s", "largest RK4 step, at most 5 ms", read_only=True))
     command_timeout: float = field(metadata=doc("s", "a valve command is held this long, then valves neutral"))
+    command_max_age: float = field(
+        metadata=doc("s", "refuse valve commands stamped longer ago than this (the driver's commands.max_age)")
+    )
     diagnostics_period: float = field(metadata=doc("s", "simulated time between /diagnostics messages"))
     seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
     initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
@@ -47,7 +51,7 @@ class SimulatorConfig:
         check_values(
             "",
             self,
-            positive=("integration_step", "command_timeout", "diagnostics_period"),
+            positive=("integration_step", "command_timeout", "command_max_age", "diagnostics_period"),
             non_negative=("real_time_factor",),
         )
         if self.integration_step > MAX_STEP:
@@ -99,7 +103,7 @@ class SimulatedRig:
         self._command = self.neutral
         self._command_time = -math.inf
         self.commands_accepted = 0
-        self.commands_rejected = 0
+        self.refusals = Refusals()  # valve commands refused, by kind
         error = self.place_ball(config.initial_x, config.initial_y, 0.0, 0.0)
         if error:
             raise ValueError(f"initial_x, initial_y: {error}")
@@ -141,11 +145,26 @@ class SimulatedRig:
     def ball_on_plate(self) -> bool:
         return not bool(self.plant.left_plate[0])
 
+    def receive(self, valve_x: float, valve_y: float, sequence: int, stamp_ns: int, now_ns: int) -> Refusal | None:
+        """A ValveCommand stamped ``stamp_ns``, at ``now_ns`` on the same clock: taken from now
+        on, or refused by the driver's rule (non-finite, older than command_max_age, ahead)."""
+        refusal = check_command(
+            valve_x, valve_y, sequence, stamp_ns, now_ns, self.config.command_max_age, "command_max_age"
+        )
+        if refusal is not None:
+            return self.refusals.add(refusal)
+        self.command(np.array([valve_x, valve_y]))
+        return None
+
+    @property
+    def commands_rejected(self) -> int:
+        return self.refusals.total
+
     def command(self, u: np.ndarray) -> bool:
         """Take valve voltages u (2,) [V] from now on; a non-finite one is refused (False)."""
         u = np.asarray(u, dtype=float)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
-            self.commands_rejected += 1
+            self.refusals.add(Refusal(NON_FINITE, f"valve command {u} is not finite"))
             return False
         self._command = u.copy()
         self._command_time = self.time

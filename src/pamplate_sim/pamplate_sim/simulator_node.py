@@ -19,6 +19,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, ros_parameters
+from pamplate_runtime.stamps import FUTURE, NON_FINITE, OLD, to_ns
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
@@ -183,6 +184,8 @@ class SimulatorNode(Node):
         elif rig.command_stale:
             status.level = DiagnosticStatus.WARN
             status.message = "no valve command within command_timeout: valves neutral"
+            if rig.refusals.last is not None:
+                status.message += f" (last refused: {rig.refusals.last.reason})"
         else:
             status.level = DiagnosticStatus.OK
             status.message = "running"
@@ -193,7 +196,9 @@ class SimulatorNode(Node):
             "imu_rate [Hz]": f"{(self._imu_count - imu0) / span:.1f}" if span > 0 else "nan",
             "command_age [s]": f"{rig.command_age:.3f}",
             "commands_accepted": str(rig.commands_accepted),
-            "commands_rejected_non_finite": str(rig.commands_rejected),
+            "commands_rejected_non_finite": str(rig.refusals.counts[NON_FINITE]),
+            "commands_rejected_old": str(rig.refusals.counts[OLD]),
+            "commands_rejected_future": str(rig.refusals.counts[FUTURE]),
             "ball_on_plate": str(rig.ball_on_plate).lower(),
         }
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
@@ -205,11 +210,13 @@ class SimulatorNode(Node):
     def _on_command(self, msg) -> None:
         if self.config.real_time_factor > 0 and self._paused_since is None:
             self._advance(self._wall_target(), integrate=True)  # the old command acted until now
-        if not self.rig.command(np.array([msg.valve_x, msg.valve_y])):
-            self.get_logger().warning(
-                f"ignoring a non-finite valve command ({msg.valve_x}, {msg.valve_y}); treated as missing",
-                throttle_duration_sec=1.0,
-            )
+        refusal = self.rig.receive(msg.valve_x, msg.valve_y, msg.sequence, to_ns(msg.header.stamp), self._now_ns())
+        if refusal is not None:
+            self.get_logger().warning(f"refused: {refusal.reason}; treated as missing", throttle_duration_sec=1.0)
+
+    def _now_ns(self) -> int:
+        """Now on the clock the stamps use: simulated time with /clock, else this node's (wall) clock."""
+        return to_ns(self._stamp(self.rig.time)) if self.clock_pub else self.get_clock().now().nanoseconds
 
     def _on_push(self, request, response):
         return _answer(response, self.rig.push(request.dx, request.dy, request.dvx, request.dvy), "pushed")
