@@ -14,6 +14,7 @@ import numpy as np
 import pamplate_topics as topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
+from pamplate_runtime.stamps import to_seconds as seconds
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from rcl_interfaces.msg import SetParametersResult
@@ -28,10 +29,8 @@ from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
 #: Parameters whose change only needs new gains; any other change restarts the estimator.
 GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward")
 DIAGNOSTICS_PERIOD = 1.0  # [s]
-
-
-def seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+#: Topics with one publisher besides this node; a second is a fault (ControlLoop.set_publisher_counts).
+SINGLE_PUBLISHER = (topics.REFERENCE, topics.TOUCHSCREEN, topics.IMU, topics.VALVE_COMMAND)
 
 
 class ControllerNode(Node):
@@ -173,7 +172,16 @@ class ControllerNode(Node):
         # instant as a tick, ran first in some runs and started that tick 0.8-1 ms late.
         if started >= self._diagnostics_due:
             self._diagnostics_due = started + DIAGNOSTICS_PERIOD
+            self._count_publishers()
             self._publish_diagnostics()
+
+    def _count_publishers(self) -> None:
+        """A second rig on the domain shows as a second publisher (four graph queries: ~20 us)."""
+        others = {}
+        for topic in SINGLE_PUBLISHER:
+            count = self.count_publishers(self.resolve_topic_name(topic.name))
+            others[topic.name] = count - 1 if topic is topics.VALVE_COMMAND else count
+        self.loop.set_publisher_counts(others)
 
     def _publish_valves(self, voltage, stamp) -> None:
         msg = ValveCommand(valve_x=float(voltage[0]), valve_y=float(voltage[1]), sequence=self._sequence)
@@ -203,6 +211,12 @@ class ControllerNode(Node):
             KeyValue(key="gyro bias estimate x [rad/s]", value=f"{bias[0]:.5f}"),
             KeyValue(key="gyro bias estimate y [rad/s]", value=f"{bias[1]:.5f}"),
         ]
+        for source, refusals in self.loop.refusals.items():
+            status.values += [
+                KeyValue(key=f"{source} refused ({kind})", value=str(n)) for kind, n in sorted(refusals.counts.items())
+            ]
+            if refusals.last is not None:
+                status.values.append(KeyValue(key=f"{source} last refused", value=refusals.last.reason))
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(array)

@@ -114,13 +114,9 @@ def estimate_faults(estimate, half_width: float, half_length: float) -> tuple[in
     return 0, []
 
 
-#: Topics a rig has one publisher of besides the controller; a second one is a second rig
-#: (or a bag replay) on the same domain.
-SINGLE_PUBLISHER_TOPICS = ("reference", "touchscreen", "imu", "valve_command")
-
-
 def publisher_faults(others: Mapping[str, int]) -> tuple[int, list[str]]:
-    """``others``: topic -> publishers on it besides this controller; more than one is a fault."""
+    """``others``: topic -> publishers on it besides this controller; more than one is a
+    fault (a second rig, or a bag replay, on the same domain)."""
     crowded = {topic: n for topic, n in others.items() if n > 1}
     if not crowded:
         return 0, []

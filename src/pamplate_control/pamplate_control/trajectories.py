@@ -47,11 +47,28 @@ def _sinusoid(t: np.ndarray, amplitude: float, omega: float, phase: float) -> np
     return amplitude * omega**k * np.sin(omega * t[:, None] + phase + k * math.pi / 2)
 
 
+#: [s] longest time between the samples :func:`check_feasible` takes.
+CHECK_STEP = 0.005
+#: Samples per shortest feature (:meth:`Trajectory.finest_after`) that :func:`check_feasible`
+#: takes at least: a 1 ms blend is checked every 5 us, not skipped between two 5 ms samples.
+CHECKS_PER_FEATURE = 200
+
+
 class Trajectory:
     """Base: ``name``, ``duration`` to check (one period), ``sample(t)``."""
 
     name = ""
     duration = 0.0
+
+    def finest_after(self, t0: float) -> float:
+        """[s] the shortest time over which the set-point changes shape at or after ``t0``
+        (a period, a leg, a blend); inf for a constant one."""
+        return math.inf
+
+    def check_times(self) -> np.ndarray:
+        """Times that sample one period finely enough for :func:`check_feasible`."""
+        step = min(CHECK_STEP, self.finest_after(0.0) / CHECKS_PER_FEATURE)
+        return np.arange(0.0, max(self.duration, step) + step, step)
 
     def sample(self, t):
         times = np.atleast_1d(np.asarray(t, dtype=float))
@@ -102,6 +119,9 @@ class Circle(Trajectory):
     def duration(self):
         return self.period
 
+    def finest_after(self, t0):
+        return self.period
+
     def _sample(self, t):
         omega = self.direction * 2 * math.pi / self.period
         out = np.stack([_sinusoid(t, self.radius, omega, math.pi / 2), _sinusoid(t, self.radius, omega, 0.0)], -1)
@@ -129,6 +149,9 @@ class Figure8(Trajectory):
     def duration(self):
         return self.period
 
+    def finest_after(self, t0):
+        return self.period / 2  # y runs at twice the frequency
+
     def _sample(self, t):
         omega = 2 * math.pi / self.period
         out = np.stack([_sinusoid(t, self.amplitude_x, omega, 0.0), _sinusoid(t, self.amplitude_y, 2 * omega, 0.0)], -1)
@@ -153,6 +176,9 @@ class Waypoints(Trajectory):
     @property
     def duration(self):
         return self.leg_time * len(self.points)
+
+    def finest_after(self, t0):
+        return self.leg_time
 
     def _sample(self, t):
         leg_count = len(self.points)
@@ -194,6 +220,18 @@ class Transition(Trajectory):
     def duration(self):
         return self.blend_time + self.new.duration
 
+    def finest_after(self, t0):
+        later = self.new.finest_after(t0)
+        if t0 >= self.blend_time:
+            return later
+        return min(self.blend_time, later, self.old.finest_after(self.old_offset + t0))
+
+    def check_times(self):
+        """The blend as finely as its shortest feature, then one period of ``new`` (as ``new`` checks it)."""
+        step = min(CHECK_STEP, self.finest_after(0.0) / CHECKS_PER_FEATURE)
+        blend = np.linspace(0.0, self.blend_time, math.ceil(self.blend_time / step) + 1)
+        return np.concatenate([blend, self.blend_time + self.new.check_times()])
+
     def _sample(self, t):
         new = self.new.sample(t)
         blending = t < self.blend_time
@@ -218,12 +256,10 @@ class FeasibilityLimits:
     max_voltage: float  # [V] largest feedforward voltage off neutral (headroom left for feedback)
 
 
-def check_feasible(
-    trajectory: Trajectory, feedforward: Feedforward, limits: FeasibilityLimits, step: float = 0.005
-) -> None:
-    """ValueError naming the first limit the trajectory breaks (sampled every ``step`` seconds)."""
-    t = np.arange(0.0, max(trajectory.duration, step) + step, step)
-    samples = trajectory.sample(t)
+def check_feasible(trajectory: Trajectory, feedforward: Feedforward, limits: FeasibilityLimits) -> None:
+    """ValueError naming the first limit the trajectory breaks, sampled at its
+    :meth:`~Trajectory.check_times` (every 5 ms, and 200 times per shortest feature)."""
+    samples = trajectory.sample(trajectory.check_times())
     if not np.all(np.isfinite(samples)):
         raise ValueError(f"{trajectory.name}: non-finite set-point")
     position = samples[:, 0]

@@ -9,6 +9,7 @@ uint32 FAULT_IMU_STALE = 2           # no IMU sample within the allowed age
 uint32 FAULT_BALL_LIFTED = 4         # the touchscreen reports no touch
 uint32 FAULT_NON_FINITE = 8          # NaN or Inf in a measurement, reference or the estimate
 uint32 FAULT_BALL_OFF_PLATE = 16     # estimated ball position outside the plate
+uint32 FAULT_CONFLICTING_PUBLISHERS = 32  # a second publisher of reference, touchscreen, imu or valve_command
 
 std_msgs/Header header
 string controller        # name of the control law in use (lqr, mpc)

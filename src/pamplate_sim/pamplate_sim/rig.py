@@ -68,6 +68,11 @@ class SimulatorConfig:
         return self.real_time_factor != 1.0
 
 
+#: [m/s] fastest ball the services set: twice what rolling the whole 0.36 m plate down at
+#: 0.2 rad gives (about 1 m/s). Faster is a throw, not a push, and leaves the plate at once.
+MAX_BALL_SPEED = 2.0
+
+
 @dataclass(frozen=True)
 class TouchSample:
     x_time: float  # [s] simulated time of the X sample
@@ -104,6 +109,7 @@ class SimulatedRig:
         self._command_time = -math.inf
         self.commands_accepted = 0
         self.refusals = Refusals()  # valve commands refused, by kind
+        self.diverged: str | None = None  # why the integration stopped giving finite states
         error = self.place_ball(config.initial_x, config.initial_y, 0.0, 0.0)
         if error:
             raise ValueError(f"initial_x, initial_y: {error}")
@@ -209,13 +215,28 @@ class SimulatedRig:
             if t_next > t_end + 1e-12:
                 break
             self._integrate_to(t_next)
-            if t_touch <= t_imu:
-                sample = self._touch_event(t_touch)
-                if sample is not None:
-                    samples.append(sample)
-            else:
-                samples.append(self._imu_event(t_imu))
+            sample = self._touch_event(t_touch) if t_touch <= t_imu else self._imu_event(t_imu)
+            if sample is not None and self._finite(sample):
+                samples.append(sample)
         return samples
+
+    def _finite(self, sample: TouchSample | ImuSample) -> bool:
+        """A sample from a state that went non-finite is not published: the sensors go silent
+        (the controller's fail-safe sees stale data) and ``diverged`` says why."""
+        if isinstance(sample, TouchSample):
+            r = sample.reading
+            values = [r.x, r.y] if r.touching[0] else []
+        else:
+            values = [sample.reading.gyro, sample.reading.accel, sample.state]
+        finite = all(np.all(np.isfinite(v)) for v in (self.plant.state, *values))
+        if finite and self.diverged is None:
+            return True
+        if self.diverged is None:
+            self.diverged = (
+                f"the integration diverged at t = {self.time:.3f} s (plant.valve_time_constant against "
+                f"integration_step?): sensors silent until sim/reset or sim/place_ball"
+            )
+        return False
 
     def _integrate_to(self, t: float) -> None:
         # Split at the instant a held command runs out, so neutral starts on time.
@@ -255,12 +276,15 @@ class SimulatedRig:
         values = np.array([dx, dy, dvx, dvy], dtype=float)
         if not np.all(np.isfinite(values)):
             return "push values must be finite"
-        if not self.ball_on_plate:
-            return "the ball has left the plate: call sim/place_ball or sim/reset"
+        if not self.ball_on_plate or self.diverged:
+            return "the ball has left the plate (or the integration diverged): call sim/place_ball or sim/reset"
         state = self.state
         state[[0, 2, 1, 3]] += values
         if not self._on_plate(state[0], state[2]):
             return f"the push would put the ball off the plate at ({state[0]:.3f}, {state[2]:.3f}) m"
+        too_fast = _too_fast(state[1], state[3])
+        if too_fast:
+            return f"the push would {too_fast}"
         self.plant.set_state(state, which=0)
         return None
 
@@ -272,9 +296,13 @@ class SimulatedRig:
         if not self._on_plate(x, y):
             w, length = self.params.plate_width, self.params.plate_length
             return f"({x}, {y}) m is off the plate (|x| <= {w / 2}, |y| <= {length / 2})"
+        too_fast = _too_fast(vx, vy)
+        if too_fast:
+            return f"placing would {too_fast}"
         state = np.zeros(STATE_SIZE)
         state[[0, 2, 1, 3]] = values
         self.plant.set_state(state, which=0)
+        self.diverged = None
         self.imu.reset()
         if self._x_state is not None:  # a cycle half read before the jump is dropped
             self._x_state = None
@@ -288,3 +316,8 @@ class SimulatedRig:
 
     def _on_plate(self, x: float, y: float) -> bool:
         return abs(x) <= self.params.plate_width / 2 and abs(y) <= self.params.plate_length / 2
+
+
+def _too_fast(vx: float, vy: float) -> str | None:
+    speed = math.hypot(vx, vy)
+    return f"give the ball {speed:.3g} m/s, above {MAX_BALL_SPEED} m/s" if speed > MAX_BALL_SPEED else None

@@ -178,7 +178,10 @@ class SimulatorNode(Node):
         wall = time.monotonic()
         span = rig.time - sim0
         status = DiagnosticStatus(name=f"{self.get_name()}: simulated rig", hardware_id="simulator")
-        if not rig.ball_on_plate:
+        if rig.diverged:
+            status.level = DiagnosticStatus.ERROR
+            status.message = rig.diverged
+        elif not rig.ball_on_plate:
             status.level = DiagnosticStatus.ERROR
             status.message = f"ball left the plate at t = {rig.plant.left_at[0]:.3f} s: sim/reset or sim/place_ball"
         elif rig.command_stale:
