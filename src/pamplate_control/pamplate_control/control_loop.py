@@ -127,9 +127,9 @@ class ControlLoop:
         """Set-point for ``stamp``: (ORDER+1, 2) position and its derivatives up to the snap."""
         self._references.received.append((stamp, (stamp, derivatives)))
 
-    def set_publisher_counts(self, others: dict[str, int]) -> None:
-        """Publishers of failsafe.SINGLE_PUBLISHER_TOPICS besides this controller (from the graph)."""
-        self._conflicts = failsafe.publisher_faults(others)
+    def set_publisher_counts(self, counts: dict[str, int]) -> None:
+        """Publishers per topic that a rig has one of (from the graph): failsafe.publisher_faults."""
+        self._conflicts = failsafe.publisher_faults(counts)
 
     @property
     def refusals(self) -> dict[str, Refusals]:

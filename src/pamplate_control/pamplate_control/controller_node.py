@@ -29,7 +29,7 @@ from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
 #: Parameters whose change only needs new gains; any other change restarts the estimator.
 GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward")
 DIAGNOSTICS_PERIOD = 1.0  # [s]
-#: Topics with one publisher besides this node; a second is a fault (ControlLoop.set_publisher_counts).
+#: Topics a rig has one publisher of (valve_command: this node); a second is a fault.
 SINGLE_PUBLISHER = (topics.REFERENCE, topics.TOUCHSCREEN, topics.IMU, topics.VALVE_COMMAND)
 
 
@@ -177,11 +177,8 @@ class ControllerNode(Node):
 
     def _count_publishers(self) -> None:
         """A second rig on the domain shows as a second publisher (four graph queries: ~20 us)."""
-        others = {}
-        for topic in SINGLE_PUBLISHER:
-            count = self.count_publishers(self.resolve_topic_name(topic.name))
-            others[topic.name] = count - 1 if topic is topics.VALVE_COMMAND else count
-        self.loop.set_publisher_counts(others)
+        counts = {topic.name: self.count_publishers(self.resolve_topic_name(topic.name)) for topic in SINGLE_PUBLISHER}
+        self.loop.set_publisher_counts(counts)
 
     def _publish_valves(self, voltage, stamp) -> None:
         msg = ValveCommand(valve_x=float(voltage[0]), valve_y=float(voltage[1]), sequence=self._sequence)

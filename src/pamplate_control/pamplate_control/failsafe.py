@@ -114,10 +114,10 @@ def estimate_faults(estimate, half_width: float, half_length: float) -> tuple[in
     return 0, []
 
 
-def publisher_faults(others: Mapping[str, int]) -> tuple[int, list[str]]:
-    """``others``: topic -> publishers on it besides this controller; more than one is a
-    fault (a second rig, or a bag replay, on the same domain)."""
-    crowded = {topic: n for topic, n in others.items() if n > 1}
+def publisher_faults(counts: Mapping[str, int]) -> tuple[int, list[str]]:
+    """``counts``: topic -> its publishers (valve_command: this controller's included); more
+    than one is a fault (a second rig, or a bag replay, on the same domain)."""
+    crowded = {topic: n for topic, n in counts.items() if n > 1}
     if not crowded:
         return 0, []
     listed = ", ".join(f"{n} on {topic}" for topic, n in sorted(crowded.items()))

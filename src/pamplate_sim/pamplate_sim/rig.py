@@ -216,20 +216,23 @@ class SimulatedRig:
                 break
             self._integrate_to(t_next)
             sample = self._touch_event(t_touch) if t_touch <= t_imu else self._imu_event(t_imu)
-            if sample is not None and self._finite(sample):
+            if sample is not None and self._publishable(sample):
                 samples.append(sample)
         return samples
 
-    def _finite(self, sample: TouchSample | ImuSample) -> bool:
-        """A sample from a state that went non-finite is not published: the sensors go silent
-        (the controller's fail-safe sees stale data) and ``diverged`` says why."""
+    def _publishable(self, sample: TouchSample | ImuSample) -> bool:
+        """A sample from a state that went non-finite, or to a pressure difference the model
+        holds at its limit (twice it: only a diverging integration gets there), is not
+        published: the sensors go silent (the controller's fail-safe sees stale data) and
+        ``diverged`` says why."""
         if isinstance(sample, TouchSample):
             r = sample.reading
             values = [r.x, r.y] if r.touching[0] else []
         else:
             values = [sample.reading.gyro, sample.reading.accel, sample.state]
         finite = all(np.all(np.isfinite(v)) for v in (self.plant.state, *values))
-        if finite and self.diverged is None:
+        possible = np.all(np.abs(self.plant.state[:, 8:10]) <= 2 * self.params.pressure_difference_limit)
+        if finite and possible and self.diverged is None:
             return True
         if self.diverged is None:
             self.diverged = (
