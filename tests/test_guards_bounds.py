@@ -121,8 +121,9 @@ def test_the_default_transition_stays_feasible_and_as_cheap_to_check():
 def test_a_change_during_a_short_blend_checks_the_old_blend_finely_too():
     short = Transition(Center(), 0.0, Circle(0.0, 0.0, 0.1, 10.0), 0.001)
     again = Transition(short, 0.0, Center(), 2.0)  # switched back at once: the 1 ms blend is inside
-    step = np.diff(again.check_times()[:100]).max()
-    assert step <= 0.001 / 100
+    times = again.check_times()
+    assert np.diff(times[times <= 0.001]).max() <= 0.001 / 100
+    assert len(times) < 3 * 2.0 / 0.005  # and only there that finely
     with pytest.raises(ValueError):
         check_feasible(again, FF, LIMITS)
 

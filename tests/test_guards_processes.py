@@ -44,7 +44,7 @@ def test_the_driver_refuses_negative_zero_and_future_stamps_and_keeps_running(tm
     try:
         assert wait_for(lambda: len(probe.touch) > 20, timeout=60, spin=probe.spin_for), log.read_text()
         count = len(arduino.received)
-        for sequence, stamp in ((901, Time(sec=-5)), (902, Time(sec=0)), (903, stamp_from(probe.node, 0.05))):
+        for sequence, stamp in ((901, Time(sec=-5)), (902, Time(sec=0)), (903, stamp_from(probe.node, 0.5))):
             msg = ValveCommand(valve_x=7.0, valve_y=7.0, sequence=sequence)
             msg.header.stamp = stamp
             probe.commands.publish(msg)

@@ -49,8 +49,9 @@ def _sinusoid(t: np.ndarray, amplitude: float, omega: float, phase: float) -> np
 
 #: [s] longest time between the samples :func:`check_feasible` takes.
 CHECK_STEP = 0.005
-#: Samples per shortest feature (:meth:`Trajectory.finest_after`) that :func:`check_feasible`
-#: takes at least: a 1 ms blend is checked every 5 us, not skipped between two 5 ms samples.
+#: Samples per shortest feature (:meth:`Trajectory.finest`: a period, a leg, a blend) that
+#: :func:`check_feasible` takes at least: a 1 ms blend is checked every 5 us, not skipped
+#: between two 5 ms samples.
 CHECKS_PER_FEATURE = 200
 
 
@@ -60,15 +61,15 @@ class Trajectory:
     name = ""
     duration = 0.0
 
-    def finest_after(self, t0: float) -> float:
-        """[s] the shortest time over which the set-point changes shape at or after ``t0``
-        (a period, a leg, a blend); inf for a constant one."""
+    def finest(self) -> float:
+        """[s] the shortest time over which the set-point changes shape; inf for a constant one."""
         return math.inf
 
-    def check_times(self) -> np.ndarray:
-        """Times that sample one period finely enough for :func:`check_feasible`."""
-        step = min(CHECK_STEP, self.finest_after(0.0) / CHECKS_PER_FEATURE)
-        return np.arange(0.0, max(self.duration, step) + step, step)
+    def check_times(self, start: float = 0.0, span: float | None = None) -> np.ndarray:
+        """Times over [start, start + span] (default: one period) fine enough for :func:`check_feasible`."""
+        span = self.duration if span is None else span
+        step = min(CHECK_STEP, self.finest() / CHECKS_PER_FEATURE)
+        return np.arange(start, start + max(span, step) + step, step)
 
     def sample(self, t):
         times = np.atleast_1d(np.asarray(t, dtype=float))
@@ -119,7 +120,7 @@ class Circle(Trajectory):
     def duration(self):
         return self.period
 
-    def finest_after(self, t0):
+    def finest(self):
         return self.period
 
     def _sample(self, t):
@@ -149,7 +150,7 @@ class Figure8(Trajectory):
     def duration(self):
         return self.period
 
-    def finest_after(self, t0):
+    def finest(self):
         return self.period / 2  # y runs at twice the frequency
 
     def _sample(self, t):
@@ -177,7 +178,7 @@ class Waypoints(Trajectory):
     def duration(self):
         return self.leg_time * len(self.points)
 
-    def finest_after(self, t0):
+    def finest(self):
         return self.leg_time
 
     def _sample(self, t):
@@ -220,17 +221,26 @@ class Transition(Trajectory):
     def duration(self):
         return self.blend_time + self.new.duration
 
-    def finest_after(self, t0):
-        later = self.new.finest_after(t0)
-        if t0 >= self.blend_time:
-            return later
-        return min(self.blend_time, later, self.old.finest_after(self.old_offset + t0))
+    def finest(self):
+        return min(self.blend_time, self.old.finest(), self.new.finest())
 
-    def check_times(self):
-        """The blend as finely as its shortest feature, then one period of ``new`` (as ``new`` checks it)."""
-        step = min(CHECK_STEP, self.finest_after(0.0) / CHECKS_PER_FEATURE)
-        blend = np.linspace(0.0, self.blend_time, math.ceil(self.blend_time / step) + 1)
-        return np.concatenate([blend, self.blend_time + self.new.check_times()])
+    def check_times(self, start=0.0, span=None):
+        """During the blend: its smooth step's times and those of ``old`` and ``new`` (each as
+        fine as its own features, so a short blend still inside ``old`` is found); then ``new``'s."""
+        span = self.duration if span is None else span
+        end, parts = start + span, []
+        if start < self.blend_time:
+            stop = min(end, self.blend_time)
+            step = min(CHECK_STEP, self.blend_time / CHECKS_PER_FEATURE)
+            parts += [
+                np.linspace(start, stop, math.ceil((stop - start) / step) + 1),
+                self.old.check_times(self.old_offset + start, stop - start) - self.old_offset,
+                self.new.check_times(start, stop - start),
+            ]
+        if end > self.blend_time:
+            begin = max(start, self.blend_time)
+            parts.append(self.new.check_times(begin, end - begin))
+        return np.unique(np.concatenate(parts))
 
     def _sample(self, t):
         new = self.new.sample(t)
