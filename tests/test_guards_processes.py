@@ -55,7 +55,7 @@ def test_the_driver_refuses_negative_zero_and_future_stamps_and_keeps_running(tm
         assert wait_for(lambda: probe.diagnostics, timeout=10, spin=probe.spin_for)
         _, values = probe.last_diagnostics()
         assert int(values["commands refused (stale)"]) == 2 and int(values["commands refused (future)"]) == 1
-        assert "ahead of this node's clock" in log.read_text()
+        assert "before this node's clock" in log.read_text()  # the first refusal's warning (throttled: 1 s)
     finally:
         code = stop(driver)
         probe.close()
