@@ -148,18 +148,19 @@ def test_an_accepted_transition_is_feasible_at_every_instant(blend, radius, peri
 # The controller's set-point limits, as a pure function ---------------------------------------
 
 
-LIMITS_CONTROLLER = failsafe.ReferenceLimits(0.16, 0.125, 0.15, -5.0, 5.0)
+LIMITS_CONTROLLER = failsafe.ReferenceLimits(0.16, 0.125, 0.15, 6e5, -5.0, 5.0)
 
 
-@given(st.lists(st.tuples(FINITE, FINITE, FINITE, FINITE, FINITE, FINITE), min_size=1, max_size=9))
+@given(st.lists(st.tuples(*[FINITE] * 8), min_size=1, max_size=9))
 def test_reference_refusal_is_exactly_a_broken_limit(rows):
     a = np.array(rows)
-    positions, angles, inputs = a[:, 0:2], a[:, 2:4], a[:, 4:6]
-    reason = failsafe.reference_refusal(positions, angles, inputs, LIMITS_CONTROLLER)
+    positions, angles, pressures, inputs = a[:, 0:2], a[:, 2:4], a[:, 4:6], a[:, 6:8]
+    reason = failsafe.reference_refusal(positions, angles, pressures, inputs, LIMITS_CONTROLLER)
     within = (
         np.all(np.abs(positions[:, 0]) <= 0.16)
         and np.all(np.abs(positions[:, 1]) <= 0.125)
         and np.all(np.abs(angles) <= 0.15)
+        and np.all(np.abs(pressures) <= 6e5)
         and np.all(np.abs(inputs) <= 5.0)
     )
     assert (reason is None) == bool(within), reason

@@ -100,6 +100,7 @@ class ControlLoop:
             params.plate_width / 2 - config.reference_edge_margin,
             params.plate_length / 2 - config.reference_edge_margin,
             config.max_plate_angle,
+            params.pressure_difference_limit,
             params.valve_min_voltage - params.valve_neutral_voltage,
             params.valve_max_voltage - params.valve_neutral_voltage,
         )
@@ -179,7 +180,9 @@ class ControlLoop:
             window = self._reference_window @ d  # (M, ORDER+1, 2)
             states = np.einsum("kij,mkj->mi", self.feedforward.state_gain, window)
             inputs = np.einsum("kij,mkj->mi", self.feedforward.input_gain, window)
-            reason = failsafe.reference_refusal(window[:, 0], states[:, [4, 6]], inputs, self.reference_limits)
+            reason = failsafe.reference_refusal(
+                window[:, 0], states[:, [4, 6]], states[:, [8, 9]], inputs, self.reference_limits
+            )
             if reason is not None:
                 return f"{reason} (failsafe.reference_edge_margin, failsafe.max_plate_angle, valve range)"
         if self._reference is None or stamp >= self._reference[0]:

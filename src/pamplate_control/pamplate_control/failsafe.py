@@ -131,17 +131,19 @@ class ReferenceLimits:
     half_width: float  # [m] largest |x| of the ball centre: plate half width minus the margin
     half_length: float  # [m] largest |y|
     max_angle: float  # [rad] largest plate angle the feedforward may need
+    max_pressure_difference: float  # [Pa] largest |dp| (the supply limit)
     input_low: float  # [V off neutral] valve range
     input_high: float
 
 
-def reference_refusal(positions, angles, inputs, limits: ReferenceLimits) -> str | None:
-    """Why a set-point is refused, or None: ``positions``, ``angles`` (plate angle x, y) and
-    feedforward ``inputs`` (M, 2) over the time it may be carried forward."""
+def reference_refusal(positions, angles, pressures, inputs, limits: ReferenceLimits) -> str | None:
+    """Why a set-point is refused, or None: ``positions``, ``angles`` (plate angle x, y),
+    ``pressures`` (dp x, y) and feedforward ``inputs`` (M, 2) over the time it may be carried forward."""
     for what, values, low, high, unit in (
         ("x", positions[:, 0], -limits.half_width, limits.half_width, "m"),
         ("y", positions[:, 1], -limits.half_length, limits.half_length, "m"),
         ("plate angle", np.abs(angles), 0.0, limits.max_angle, "rad"),
+        ("pressure difference", np.abs(pressures), 0.0, limits.max_pressure_difference, "Pa"),
         ("feedforward voltage off neutral", inputs, limits.input_low, limits.input_high, "V"),
     ):
         worst_low, worst_high = np.min(values), np.max(values)
