@@ -184,7 +184,7 @@ class ControlLoop:
                 window[:, 0], states[:, [4, 6]], states[:, [8, 9]], inputs, self.reference_limits
             )
             if reason is not None:
-                return f"{reason} (failsafe.reference_edge_margin, failsafe.max_plate_angle, valve range)"
+                return reason
         if self._reference is None or stamp >= self._reference[0]:
             self._reference = (stamp, d)
         return None

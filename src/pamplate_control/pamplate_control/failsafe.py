@@ -139,15 +139,16 @@ class ReferenceLimits:
 def reference_refusal(positions, angles, pressures, inputs, limits: ReferenceLimits) -> str | None:
     """Why a set-point is refused, or None: ``positions``, ``angles`` (plate angle x, y),
     ``pressures`` (dp x, y) and feedforward ``inputs`` (M, 2) over the time it may be carried forward."""
-    for what, values, low, high, unit in (
-        ("x", positions[:, 0], -limits.half_width, limits.half_width, "m"),
-        ("y", positions[:, 1], -limits.half_length, limits.half_length, "m"),
-        ("plate angle", np.abs(angles), 0.0, limits.max_angle, "rad"),
-        ("pressure difference", np.abs(pressures), 0.0, limits.max_pressure_difference, "Pa"),
-        ("feedforward voltage off neutral", inputs, limits.input_low, limits.input_high, "V"),
+    for what, values, low, high, unit, limit in (
+        ("x", positions[:, 0], -limits.half_width, limits.half_width, "m", "failsafe.reference_edge_margin"),
+        ("y", positions[:, 1], -limits.half_length, limits.half_length, "m", "failsafe.reference_edge_margin"),
+        ("plate angle", np.abs(angles), 0.0, limits.max_angle, "rad", "failsafe.max_plate_angle"),
+        ("pressure difference", np.abs(pressures), 0.0, limits.max_pressure_difference, "Pa",
+         "plant.pressure_difference_limit"),
+        ("feedforward voltage off neutral", inputs, limits.input_low, limits.input_high, "V", "the valve range"),
     ):
         worst_low, worst_high = np.min(values), np.max(values)
         if worst_low < low or worst_high > high:
             worst = worst_high if worst_high > high else worst_low
-            return f"set-point {what} {worst:.4g} {unit} is outside [{low:.4g}, {high:.4g}] {unit}"
+            return f"set-point {what} {worst:.4g} {unit} is outside [{low:.4g}, {high:.4g}] {unit} ({limit})"
     return None
