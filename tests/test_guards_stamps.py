@@ -27,11 +27,11 @@ CONTROLLER = load_controller_config(CONFIG / "controller.yaml")
 BASE = build_loop(PARAMS, CONTROLLER)  # designing one takes seconds on a busy machine: copied below
 
 
-def fresh_loop(**failsafe_changes) -> ControlLoop:
+def fresh_loop(params=PARAMS, **failsafe_changes) -> ControlLoop:
     """A new loop (its own estimator and law) with the default design and these failsafe.* values."""
     base = copy.deepcopy(BASE)
     config = replace(CONTROLLER.failsafe, **failsafe_changes)
-    return ControlLoop(PARAMS, base.law, base.estimator, base.feedforward, config)
+    return ControlLoop(params, base.law, base.estimator, base.feedforward, config)
 
 PERIOD = CONTROLLER.period
 INT32 = st.integers(-(2**31), 2**31 - 1)
@@ -246,8 +246,9 @@ def test_set_points_off_the_plate_or_beyond_the_actuators_are_refused(bad, words
 
 
 def test_a_feedforward_voltage_beyond_the_valve_range_is_refused():
-    """On this plant the angle limit comes first (a snap needing 5 V needs 2 rad): lift it."""
-    loop = fresh_loop(max_plate_angle=10.0, reference_timeout=0.01)
+    """On this plant the angle and pressure limits come first (a snap needing 5 V needs 2 rad
+    and 6 bar): lift them."""
+    loop = fresh_loop(replace(PARAMS, pressure_difference_limit=1e7), max_plate_angle=10.0, reference_timeout=0.01)
     snap = np.zeros((5, 2))
     snap[4, 0] = 9000.0  # [m/s^4]: -0.6 mV per m/s^4 of feedforward, beyond the valve's -5 V
     loop.reference(100.0, snap)

@@ -215,7 +215,7 @@ def test_non_finite_command_is_ignored_with_a_warning(sim):
     values = {kv.key: kv.value for kv in probe.latest("diag").status[0].values}
     assert int(values["commands_rejected_non_finite"]) >= 10
     assert probe.latest("state").dp_x == 0.0
-    assert "non-finite valve command" in log.read_text()
+    assert "is not finite" in log.read_text()  # the refusal reason of pamplate_runtime.stamps.check_command
 
 
 def cpu_seconds(pid: int) -> float:
