@@ -47,11 +47,29 @@ def _sinusoid(t: np.ndarray, amplitude: float, omega: float, phase: float) -> np
     return amplitude * omega**k * np.sin(omega * t[:, None] + phase + k * math.pi / 2)
 
 
+#: [s] longest time between the samples :func:`check_feasible` takes.
+CHECK_STEP = 0.005
+#: Samples per shortest feature (:meth:`Trajectory.finest`: a period, a leg, a blend) that
+#: :func:`check_feasible` takes at least: a 1 ms blend is checked every 5 us, not skipped
+#: between two 5 ms samples.
+CHECKS_PER_FEATURE = 200
+
+
 class Trajectory:
     """Base: ``name``, ``duration`` to check (one period), ``sample(t)``."""
 
     name = ""
     duration = 0.0
+
+    def finest(self) -> float:
+        """[s] the shortest time over which the set-point changes shape; inf for a constant one."""
+        return math.inf
+
+    def check_times(self, start: float = 0.0, span: float | None = None) -> np.ndarray:
+        """Times over [start, start + span] (default: one period) fine enough for :func:`check_feasible`."""
+        span = self.duration if span is None else span
+        step = min(CHECK_STEP, self.finest() / CHECKS_PER_FEATURE)
+        return np.arange(start, start + max(span, step) + step, step)
 
     def sample(self, t):
         times = np.atleast_1d(np.asarray(t, dtype=float))
@@ -102,6 +120,9 @@ class Circle(Trajectory):
     def duration(self):
         return self.period
 
+    def finest(self):
+        return self.period
+
     def _sample(self, t):
         omega = self.direction * 2 * math.pi / self.period
         out = np.stack([_sinusoid(t, self.radius, omega, math.pi / 2), _sinusoid(t, self.radius, omega, 0.0)], -1)
@@ -129,6 +150,9 @@ class Figure8(Trajectory):
     def duration(self):
         return self.period
 
+    def finest(self):
+        return self.period / 2  # y runs at twice the frequency
+
     def _sample(self, t):
         omega = 2 * math.pi / self.period
         out = np.stack([_sinusoid(t, self.amplitude_x, omega, 0.0), _sinusoid(t, self.amplitude_y, 2 * omega, 0.0)], -1)
@@ -153,6 +177,9 @@ class Waypoints(Trajectory):
     @property
     def duration(self):
         return self.leg_time * len(self.points)
+
+    def finest(self):
+        return self.leg_time
 
     def _sample(self, t):
         leg_count = len(self.points)
@@ -194,6 +221,27 @@ class Transition(Trajectory):
     def duration(self):
         return self.blend_time + self.new.duration
 
+    def finest(self):
+        return min(self.blend_time, self.old.finest(), self.new.finest())
+
+    def check_times(self, start=0.0, span=None):
+        """During the blend: its smooth step's times and those of ``old`` and ``new`` (each as
+        fine as its own features, so a short blend still inside ``old`` is found); then ``new``'s."""
+        span = self.duration if span is None else span
+        end, parts = start + span, []
+        if start < self.blend_time:
+            stop = min(end, self.blend_time)
+            step = min(CHECK_STEP, self.blend_time / CHECKS_PER_FEATURE)
+            parts += [
+                np.linspace(start, stop, math.ceil((stop - start) / step) + 1),
+                self.old.check_times(self.old_offset + start, stop - start) - self.old_offset,
+                self.new.check_times(start, stop - start),
+            ]
+        if end > self.blend_time:
+            begin = max(start, self.blend_time)
+            parts.append(self.new.check_times(begin, end - begin))
+        return np.unique(np.concatenate(parts))
+
     def _sample(self, t):
         new = self.new.sample(t)
         blending = t < self.blend_time
@@ -218,12 +266,10 @@ class FeasibilityLimits:
     max_voltage: float  # [V] largest feedforward voltage off neutral (headroom left for feedback)
 
 
-def check_feasible(
-    trajectory: Trajectory, feedforward: Feedforward, limits: FeasibilityLimits, step: float = 0.005
-) -> None:
-    """ValueError naming the first limit the trajectory breaks (sampled every ``step`` seconds)."""
-    t = np.arange(0.0, max(trajectory.duration, step) + step, step)
-    samples = trajectory.sample(t)
+def check_feasible(trajectory: Trajectory, feedforward: Feedforward, limits: FeasibilityLimits) -> None:
+    """ValueError naming the first limit the trajectory breaks, sampled at its
+    :meth:`~Trajectory.check_times` (every 5 ms, and 200 times per shortest feature)."""
+    samples = trajectory.sample(trajectory.check_times())
     if not np.all(np.isfinite(samples)):
         raise ValueError(f"{trajectory.name}: non-finite set-point")
     position = samples[:, 0]

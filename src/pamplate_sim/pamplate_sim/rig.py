@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from pamplate_runtime.config import check_values, doc, from_mapping
+from pamplate_runtime.stamps import NON_FINITE, Refusal, Refusals, check_command
 
 from pamplate_sim.batch import MAX_STEP, BatchPlant
 from pamplate_sim.plant import STATE_SIZE, PlantParams
@@ -34,6 +35,9 @@ class SimulatorConfig:
     )
     integration_step: float = field(metadata=doc("s", "largest RK4 step, at most 5 ms", read_only=True))
     command_timeout: float = field(metadata=doc("s", "a valve command is held this long, then valves neutral"))
+    command_max_age: float = field(
+        metadata=doc("s", "refuse valve commands stamped longer ago than this (the driver's commands.max_age)")
+    )
     diagnostics_period: float = field(metadata=doc("s", "simulated time between /diagnostics messages"))
     seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
     initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
@@ -47,7 +51,7 @@ class SimulatorConfig:
         check_values(
             "",
             self,
-            positive=("integration_step", "command_timeout", "diagnostics_period"),
+            positive=("integration_step", "command_timeout", "command_max_age", "diagnostics_period"),
             non_negative=("real_time_factor",),
         )
         if self.integration_step > MAX_STEP:
@@ -62,6 +66,11 @@ class SimulatorConfig:
     @property
     def publishes_clock(self) -> bool:
         return self.real_time_factor != 1.0
+
+
+#: [m/s] fastest ball the services set: twice what rolling the whole 0.36 m plate down at
+#: 0.2 rad gives (about 1 m/s). Faster is a throw, not a push, and leaves the plate at once.
+MAX_BALL_SPEED = 2.0
 
 
 @dataclass(frozen=True)
@@ -99,7 +108,8 @@ class SimulatedRig:
         self._command = self.neutral
         self._command_time = -math.inf
         self.commands_accepted = 0
-        self.commands_rejected = 0
+        self.refusals = Refusals()  # valve commands refused, by kind
+        self.diverged: str | None = None  # why the integration stopped giving finite states
         error = self.place_ball(config.initial_x, config.initial_y, 0.0, 0.0)
         if error:
             raise ValueError(f"initial_x, initial_y: {error}")
@@ -141,11 +151,26 @@ class SimulatedRig:
     def ball_on_plate(self) -> bool:
         return not bool(self.plant.left_plate[0])
 
+    def receive(self, valve_x: float, valve_y: float, sequence: int, stamp_ns: int, now_ns: int) -> Refusal | None:
+        """A ValveCommand stamped ``stamp_ns``, at ``now_ns`` on the same clock: taken from now
+        on, or refused by the driver's rule (non-finite, older than command_max_age, ahead)."""
+        refusal = check_command(
+            valve_x, valve_y, sequence, stamp_ns, now_ns, self.config.command_max_age, "command_max_age"
+        )
+        if refusal is not None:
+            return self.refusals.add(refusal)
+        self.command(np.array([valve_x, valve_y]))
+        return None
+
+    @property
+    def commands_rejected(self) -> int:
+        return self.refusals.total
+
     def command(self, u: np.ndarray) -> bool:
         """Take valve voltages u (2,) [V] from now on; a non-finite one is refused (False)."""
         u = np.asarray(u, dtype=float)
         if u.shape != (2,) or not np.all(np.isfinite(u)):
-            self.commands_rejected += 1
+            self.refusals.add(Refusal(NON_FINITE, f"valve command {u} is not finite"))
             return False
         self._command = u.copy()
         self._command_time = self.time
@@ -190,13 +215,31 @@ class SimulatedRig:
             if t_next > t_end + 1e-12:
                 break
             self._integrate_to(t_next)
-            if t_touch <= t_imu:
-                sample = self._touch_event(t_touch)
-                if sample is not None:
-                    samples.append(sample)
-            else:
-                samples.append(self._imu_event(t_imu))
+            sample = self._touch_event(t_touch) if t_touch <= t_imu else self._imu_event(t_imu)
+            if sample is not None and self._publishable(sample):
+                samples.append(sample)
         return samples
+
+    def _publishable(self, sample: TouchSample | ImuSample) -> bool:
+        """A sample from a state that went non-finite, or to a pressure difference the model
+        holds at its limit (twice it: only a diverging integration gets there), is not
+        published: the sensors go silent (the controller's fail-safe sees stale data) and
+        ``diverged`` says why."""
+        if isinstance(sample, TouchSample):
+            r = sample.reading
+            values = [r.x, r.y] if r.touching[0] else []
+        else:
+            values = [sample.reading.gyro, sample.reading.accel, sample.state]
+        finite = all(np.all(np.isfinite(v)) for v in (self.plant.state, *values))
+        possible = np.all(np.abs(self.plant.state[:, 8:10]) <= 2 * self.params.pressure_difference_limit)
+        if finite and possible and self.diverged is None:
+            return True
+        if self.diverged is None:
+            self.diverged = (
+                f"the integration diverged at t = {self.time:.3f} s (plant.valve_time_constant against "
+                f"integration_step?): sensors silent until sim/reset or sim/place_ball"
+            )
+        return False
 
     def _integrate_to(self, t: float) -> None:
         # Split at the instant a held command runs out, so neutral starts on time.
@@ -236,12 +279,15 @@ class SimulatedRig:
         values = np.array([dx, dy, dvx, dvy], dtype=float)
         if not np.all(np.isfinite(values)):
             return "push values must be finite"
-        if not self.ball_on_plate:
-            return "the ball has left the plate: call sim/place_ball or sim/reset"
+        if not self.ball_on_plate or self.diverged:
+            return "the ball has left the plate (or the integration diverged): call sim/place_ball or sim/reset"
         state = self.state
         state[[0, 2, 1, 3]] += values
         if not self._on_plate(state[0], state[2]):
             return f"the push would put the ball off the plate at ({state[0]:.3f}, {state[2]:.3f}) m"
+        too_fast = _too_fast(state[1], state[3])
+        if too_fast:
+            return f"the push would {too_fast}"
         self.plant.set_state(state, which=0)
         return None
 
@@ -253,9 +299,13 @@ class SimulatedRig:
         if not self._on_plate(x, y):
             w, length = self.params.plate_width, self.params.plate_length
             return f"({x}, {y}) m is off the plate (|x| <= {w / 2}, |y| <= {length / 2})"
+        too_fast = _too_fast(vx, vy)
+        if too_fast:
+            return f"placing would {too_fast}"
         state = np.zeros(STATE_SIZE)
         state[[0, 2, 1, 3]] = values
         self.plant.set_state(state, which=0)
+        self.diverged = None
         self.imu.reset()
         if self._x_state is not None:  # a cycle half read before the jump is dropped
             self._x_state = None
@@ -269,3 +319,8 @@ class SimulatedRig:
 
     def _on_plate(self, x: float, y: float) -> bool:
         return abs(x) <= self.params.plate_width / 2 and abs(y) <= self.params.plate_length / 2
+
+
+def _too_fast(vx: float, vy: float) -> str | None:
+    speed = math.hypot(vx, vy)
+    return f"give the ball {speed:.3g} m/s, above {MAX_BALL_SPEED} m/s" if speed > MAX_BALL_SPEED else None
