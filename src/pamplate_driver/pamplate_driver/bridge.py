@@ -17,8 +17,12 @@ from pamplate_driver.clock import FirmwareClock
 from pamplate_driver.commands import CommandConfig, CommandGate, neutral
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
 from pamplate_driver.protocol import FAULT_NAMES, Config, Fault, Frame, Hello, Sensor, Status
+from pamplate_driver.throttle import Throttle
 
 RESET_CAUSES = {1: "power-on", 2: "reset pin (port opened)", 4: "brown-out", 8: "watchdog"}
+#: [s] a repeated firmware fault (or watchdog neutral) is logged at most this often, per kind.
+WARNING_PERIOD = 5.0
+_HALF_U32 = 1 << 31
 
 
 @dataclass(frozen=True)
@@ -70,11 +74,13 @@ class Bridge:
         self.faults: Counter[str] = Counter()
         self.sensor_frames = 0
         self.imu_invalid = 0
-        self.commands_sent = 0
+        self.restarts_detected = 0  # firmware restarts seen without their HELLO
         self._clock_ns, self._touch, self._imu, self._log = clock_ns, publish_touch, publish_imu, log
+        self._throttle = Throttle(WARNING_PERIOD)
         self._lock = threading.Lock()
         self._rate_mark = (clock_ns(), 0)
-        self.link = SerialLink(link, self._on_frame, clock_ns, lambda text: log(1, text))
+        self._resyncs_seen = 0
+        self.link = SerialLink(link, self._on_frame, clock_ns, lambda text: log(1, text), commands.max_age)
 
     def start(self) -> None:
         self.link.start()
@@ -90,37 +96,62 @@ class Bridge:
         """A ValveCommand: checked, clamped and sent (CommandRefused if refused)."""
         with self._lock:
             frame = self.gate.accept(valve_x, valve_y, sequence, stamp_ns, self._clock_ns())
-        self.commands_sent += self.link.send(frame)
+        self.link.send_command(frame, stamp_ns)
 
     def tick(self) -> None:
         """Host watchdog: call often (every few ms)."""
+        now = self._clock_ns()
         with self._lock:
-            frame = self.gate.watchdog(self._clock_ns())
+            frame = self.gate.watchdog(now)
         if frame is not None:
-            self.link.send(frame)
-            self._log(1, f"no valid valve command for {self.gate.config.host_timeout} s: valves to neutral")
+            self.link.send_command(frame, now)
+            self._warn("watchdog", f"no valid valve command for {self.gate.config.host_timeout} s: valves to neutral")
 
     def set_commands(self, config: CommandConfig) -> None:
         with self._lock:
             self.gate.config = config
+        self.link.set_max_age(config.max_age)
         self._send_config()
+
+    def _warn(self, key: str, text: str) -> None:
+        text = self._throttle(key, text)
+        if text:
+            self._log(1, text)
 
     # Device -> host ---------------------------------------------------------------
 
     def _on_frame(self, sequence: int, frame: Frame, received_ns: int) -> None:
+        resyncs = self.link.decoder.counters.resyncs
+        if resyncs != self._resyncs_seen and not isinstance(frame, Hello):
+            self._resyncs_seen = resyncs
+            self._restarted(f"sequence number jumped back to {sequence}")
         if isinstance(frame, Sensor):
             self._on_sensor(frame, received_ns)
         elif isinstance(frame, Hello):
             self.clock.reset()
+            self.status = None
             cause = ", ".join(n for bit, n in RESET_CAUSES.items() if frame.reset_cause & bit) or "unknown"
             self._log(0, f"{frame.firmware} (protocol {frame.protocol_version}) on {self.link.config.port}, "
                          f"started by {cause}")
             self._send_config()
         elif isinstance(frame, Status):
+            if self.status is not None and (self.status.uptime_ms - frame.uptime_ms) % (1 << 32) < _HALF_U32 \
+                    and frame.uptime_ms != self.status.uptime_ms:
+                self._restarted(f"uptime went back from {self.status.uptime_ms} to {frame.uptime_ms} ms")
             self.status = frame
         elif isinstance(frame, Fault):
             self.faults[frame.name] += 1
-            self._log(1, f"firmware fault {frame.name} (detail {frame.detail})")
+            self._warn(f"fault {frame.name}", f"firmware fault {frame.name} (detail {frame.detail})")
+
+    def _restarted(self, reason: str) -> None:
+        """The firmware restarted and its HELLO did not reach us: a new time mapping, the config again."""
+        self.restarts_detected += 1
+        self.clock.reset()
+        self.status = None
+        self.link.device_restarted()
+        self._log(1, f"firmware restarted without a HELLO reaching the driver ({reason}): "
+                     "time mapping reset, settings sent again")
+        self._send_config()
 
     def _send_config(self) -> None:
         config = self.gate.config
@@ -128,7 +159,11 @@ class Bridge:
 
     def _on_sensor(self, frame: Sensor, received_ns: int) -> None:
         self.sensor_frames += 1
+        jump = self.clock.discontinuity(frame.imu_time_us, received_ns)
+        if jump:
+            self._restarted(jump)
         self.clock.observe(frame.imu_time_us, received_ns)
+        self.link.echoed(frame.command_sequence, received_ns)
         touching = frame.touching
         x, y = self.touchscreen.to_metres(frame.x_raw, frame.y_raw) if touching else (math.nan, math.nan)
         self._touch(TouchSample(self.clock.to_host_ns(frame.x_time_us), self.clock.to_host_ns(frame.y_time_us),
@@ -148,7 +183,7 @@ class Bridge:
         self._rate_mark = (now, self.sensor_frames)
         rate = (self.sensor_frames - frames_then) / max((now - then) * 1e-9, 1e-9)
         link, hello, status = self.link, self.link.hello, self.status
-        rx = link.decoder.counters
+        rx, out = link.decoder.counters, link.output.counters
         expected = 1e6 / hello.sensor_period_us if hello else math.nan
         values = [
             ("state", link.state.value),
@@ -161,10 +196,20 @@ class Bridge:
             ("crc errors", str(rx.crc)),
             ("framing errors", str(rx.framing + rx.oversize + rx.length + rx.unknown_type)),
             ("dropped frames", str(rx.dropped)),
+            ("decoder resyncs", str(rx.resyncs)),
             ("reconnects", str(link.reconnects)),
             ("device resets", str(link.device_resets)),
+            ("device restarts without HELLO", str(self.restarts_detected)),
             ("imu read failures", str(self.imu_invalid)),
-            ("commands sent", str(self.commands_sent)),
+            ("commands sent", str(link.commands_written)),
+            ("command age at write [ms] (last / max)", f"{out.last_age_ns / 1e6:.1f} / {out.max_age_ns / 1e6:.1f}"),
+            ("command echo after write [ms] (last / max)",
+             f"{out.last_echo_ns / 1e6:.1f} / {out.max_echo_ns / 1e6:.1f}"),
+            ("commands superseded before write", str(out.superseded)),
+            ("commands expired before write", str(out.expired)),
+            ("commands held (device not reading)", str(out.held)),
+            ("neutral behind stale commands", str(out.stale_neutral)),
+            ("short writes", str(out.short_writes)),
             ("commands clamped", str(self.gate.counters.clamped)),
             ("commands refused (non-finite)", str(self.gate.counters.non_finite)),
             ("commands refused (stale)", str(self.gate.counters.stale)),

@@ -6,7 +6,9 @@ smallest (host receive time - firmware time) seen in a sliding window: the frame
 that met the least serial/USB delay is the best estimate, and the window lets the
 offset follow the oscillator's drift. A better frame lowers the offset gradually
 (at most ``slew`` of the firmware time elapsed), so stamps never run backwards.
-No ROS here.
+:meth:`FirmwareClock.discontinuity` tells a reading that cannot belong to the mapped
+run of the firmware (it restarted, its HELLO lost): time going back, or a sample
+mapped to after its own arrival. No ROS here.
 """
 
 from __future__ import annotations
@@ -17,11 +19,30 @@ _WRAP = 1 << 32
 _HALF = 1 << 31
 
 
+#: [ns] how far the mapping may place a sample after its arrival before the firmware time
+#: counts as jumped: the offset's slewing (a better frame after a delayed stretch) and the
+#: resonator's drift over the window stay far below; a stale mapping undetected stays within it.
+AHEAD_TOLERANCE_NS = 250_000_000
+
+
 class FirmwareClock:
     def __init__(self, window_ns: int = 2_000_000_000, slew: float = 0.1) -> None:
         self.window_ns = window_ns
         self.slew = slew
         self.reset()
+
+    def discontinuity(self, raw_us: int, host_ns: int) -> str | None:
+        """Why a reading ``raw_us`` arriving at ``host_ns`` is not from the firmware run mapped so
+        far (it restarted), or None. Call before :meth:`observe`."""
+        if self._offset_ns is None:
+            return None
+        delta_us = (raw_us - self._last_us + _HALF) % _WRAP - _HALF
+        if delta_us < 0:
+            return f"firmware time went back {-delta_us / 1e6:.3f} s"
+        ahead_ns = (self._last_us + delta_us) * 1000 + self._offset_ns - host_ns
+        if ahead_ns > AHEAD_TOLERANCE_NS:
+            return f"firmware time {ahead_ns / 1e9:.3f} s ahead of the sample's arrival"
+        return None
 
     def reset(self) -> None:
         """Forget everything (the firmware restarted: its clock starts again at 0)."""
