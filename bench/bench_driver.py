@@ -138,7 +138,7 @@ def closed_loop(node, env: dict, tmp: Path, place=(0.03, -0.02), seconds: float 
     link = tmp / "ttyLOOP"
     quiet = {"env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
     emulator = subprocess.Popen([executable("pamplate_sim", "emulated_arduino"), "--link", str(link),
-                                 "--seed", "7"], stdin=subprocess.PIPE, text=True, **quiet)
+                                 "--seed", "7", "--faults", "-"], stdin=subprocess.PIPE, text=True, **quiet)
     processes = [emulator]
     try:
         while not link.exists():

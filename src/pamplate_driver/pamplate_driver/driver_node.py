@@ -8,6 +8,8 @@ documented in docs/driver.md).
 
 from __future__ import annotations
 
+import argparse
+import sys
 from pathlib import Path
 
 import pamplate_topics as topics
@@ -59,8 +61,8 @@ class DriverNode(Node):
                                  topics.VALVE_COMMAND.qos)
         self.create_timer(WATCHDOG_PERIOD, self.bridge.tick)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
-        self.bridge.start()
         self.get_logger().info(f"opening {link.port} at {link.baud} bit/s")
+        self.bridge.start()
 
     def log(self, level: int, text: str) -> None:
         # One call site per severity: rclpy refuses a site whose severity changes.
@@ -120,5 +122,22 @@ class DriverNode(Node):
             logger.warning("could not write neutral: the port is gone (the firmware watchdog will)")
 
 
+USAGE = """The pamplate hardware driver: the rig's Arduino Mega in place of the simulator.
+
+Publishes touchscreen, imu and /diagnostics, takes valve_command (docs/driver.md).
+Parameters (serial.*, commands.*, touchscreen.*, imu.*) come after --ros-args:
+
+  driver --ros-args --params-file config/driver.yaml -p serial.port:=/dev/ttyUSB0
+"""
+
+
+def parse_help(argv: list[str]) -> None:
+    """Answer ``--help`` before rclpy starts; everything from ``--ros-args`` on is rclpy's."""
+    ours = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    parser = argparse.ArgumentParser(prog="driver", description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args(ours)
+
+
 def main(args=None) -> None:
+    parse_help(sys.argv if args is None else args)
     run("driver", DriverNode, args, before_destroy=DriverNode.close)

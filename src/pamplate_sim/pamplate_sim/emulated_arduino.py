@@ -6,10 +6,13 @@ emulated board restarts (and says HELLO) when the port is opened, then streams a
 sensor frame every 5 ms taken from ``pamplate_sim`` (BatchPlant + the touchscreen and
 IMU models of config/simulator.yaml), drives the plant's valves with the commands it
 receives, and falls back to neutral after its command timeout. Faults can be injected:
-garbage bytes, corrupt CRCs, truncated frames, silence, a reboot, and a vanished port
+garbage bytes, corrupt CRCs, truncated frames, silence, a reboot, a receive path that
+stops reading (``deaf``) or reads slowly (``read_per_cycle``), and a vanished port
 (the pty is closed and the symlink removed, then recreated at the same path).
 
-Also the ``emulated_arduino`` command (``--help``), with faults typed on stdin.
+Also the ``emulated_arduino`` command (``--help``): it runs in the background without a
+terminal, takes faults from its terminal (when in the foreground) or ``--faults FIFO``,
+and removes its symlink on SIGTERM, SIGINT and SIGHUP.
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ import argparse
 import math
 import os
 import select
+import signal
 import sys
 import threading
 import time
 import tty
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +53,7 @@ class ReceivedCommand:
     valve_x: float  # [V at the valve]
     valve_y: float
     sequence: int
+    read: int  # which read from the port brought it: commands of one read are applied together
 
 
 class Rig:
@@ -92,9 +98,11 @@ class Rig:
 
 class EmulatedArduino:
     def __init__(self, link: str | Path, rig: Rig, boot_delay: float = 0.05, micros_start: int = 0,
-                 default_touch_threshold: int = 100, reset_on_open: bool = True) -> None:
+                 default_touch_threshold: int = 100, reset_on_open: bool = True,
+                 read_per_cycle: int | None = None) -> None:
         """``reset_on_open=False`` is a board whose auto-reset is disabled: already running, no HELLO
-        when the port opens (the driver has to ask for one)."""
+        when the port opens (the driver has to ask for one). ``read_per_cycle``: read at most this
+        many bytes per sensor cycle (a slow receive path), None: all there is."""
         self.link = Path(link)
         self.reset_on_open = reset_on_open
         self.rig = rig
@@ -102,6 +110,10 @@ class EmulatedArduino:
         self.micros_start = micros_start
         self.default_touch_threshold = default_touch_threshold
         self.received: list[ReceivedCommand] = []
+        self.read_per_cycle = read_per_cycle
+        self._read_budget = read_per_cycle
+        self._reads = 0
+        self._deaf_until = 0.0
         self.decoder = p.StreamDecoder()
         self.hellos_sent = 0
         self._lock = threading.Lock()
@@ -171,6 +183,11 @@ class EmulatedArduino:
         with self._lock:
             self._reboot = True
 
+    def deaf(self, seconds: float) -> None:
+        """Read nothing from the port for ``seconds`` (the sensor stream goes on): a stuck receive path."""
+        with self._lock:
+            self._deaf_until = time.monotonic() + seconds
+
     def vanish(self, seconds: float) -> None:
         """Pull the cable: the port disappears for ``seconds``, then comes back (unpowered board restarts)."""
         with self._lock:
@@ -236,7 +253,7 @@ class EmulatedArduino:
                 self._timed_out = False
                 self._fault_flags &= ~(1 << (p.FAULT_COMMAND_TIMEOUT - 1))
                 self.received.append(ReceivedCommand(time.monotonic(), *(v / 1000 for v in self._valve_mv),
-                                                     frame.command_sequence))
+                                                     frame.command_sequence, self._reads))
             elif isinstance(frame, p.Config):
                 self._command_timeout_ms = min(max(frame.command_timeout_ms, 20), 1000)
                 self._touch_threshold = min(max(frame.touch_threshold, 1), 1023)
@@ -261,6 +278,7 @@ class EmulatedArduino:
             self._counters["command_timeouts"] += 1
             self._fault_flags |= 1 << (p.FAULT_COMMAND_TIMEOUT - 1)
             self._send(p.Fault(p.FAULT_COMMAND_TIMEOUT, min(since_command_us // 1000, 0xFFFF)))
+        self._read_budget = self.read_per_cycle
         now_us = self._micros(scheduled)
         valves = np.array([self._valve_mv], dtype=float) / 1000
         x_raw, y_raw, pressure, gyro, accel = self.rig.cycle(valves, SENSOR_PERIOD_US * 1e-6)
@@ -346,14 +364,18 @@ class EmulatedArduino:
             with self._lock:  # the port was opened: DTR resets the Mega
                 self._power_on()
         data = b""
-        if events & select.POLLIN:  # also after a hang-up: what the host wrote before closing
+        listening = time.monotonic() >= self._deaf_until and self._read_budget != 0
+        if events & select.POLLIN and listening:  # also after a hang-up: what the host wrote before closing
             try:
-                data = os.read(self._master, 4096)
+                data = os.read(self._master, 4096 if self._read_budget is None else self._read_budget)
             except OSError:
                 pass
             with self._lock:
+                self._reads += 1
+                if self._read_budget is not None:
+                    self._read_budget -= len(data)
                 self._receive(data)
-        if not port_open and not data:
+        if (not port_open or not listening) and not data:
             time.sleep(min(timeout, 0.005))  # POLLHUP stays set while nobody listens: do not spin
         self._port_open = port_open
 
@@ -375,46 +397,100 @@ def default_rig(seed: int | None = None, plant_yaml: str | None = None, simulato
     return Rig(params, touch, imu, seed)
 
 
-FAULT_HELP = """faults (type on stdin, one per line):
+FAULT_HELP = """faults (one per line, typed on the terminal or written to --faults):
   garbage N     write N random bytes      corrupt N   corrupt the CRC of N sensor frames
   truncate N    cut N sensor frames       silence S   send nothing for S seconds
   reboot        restart (HELLO again)     vanish S    remove the port for S seconds
-  place X Y     put the ball at (X, Y) m  hold X Y    ... and hold ball and plate there
-  quit"""
+  deaf S        read nothing for S s      quit
+  place X Y     put the ball at (X, Y) m  hold X Y    ... and hold ball and plate there"""
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="emulated_arduino", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="An emulated pamplate Arduino on a pseudo-terminal, fed by the plant model. "
-                    "Point the driver's serial.port at LINK.", epilog=FAULT_HELP)
+                    "Point the driver's serial.port at LINK. Runs until SIGINT/SIGTERM (or 'quit').",
+        epilog=FAULT_HELP)
     parser.add_argument("--link", default="/tmp/pamplate-arduino", help="symlink to create for the port")
     parser.add_argument("--seed", type=int, default=None, help="sensor noise seed")
     parser.add_argument("--ball", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
                         help="initial ball position [m]")
     parser.add_argument("--simulator-yaml", default=None, help="sensor parameters (default: installed simulator.yaml)")
+    parser.add_argument("--faults", default=None, metavar="PATH",
+                        help="read faults from PATH (a FIFO; '-' for stdin) instead of the terminal; "
+                             "default: the terminal while in its foreground, else nothing")
     args = parser.parse_args(argv)
+    stop = threading.Event()
+    for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(number, lambda *_: stop.set())
     rig = default_rig(args.seed, simulator_yaml=args.simulator_yaml)
     rig.place_ball(*args.ball)
     arduino = EmulatedArduino(args.link, rig).start()
-    print(f"emulated Arduino on {args.link} -> {arduino.slave_name}", flush=True)
-    print(FAULT_HELP, flush=True)
     try:
-        for line in sys.stdin:
-            words = line.split()
-            if not words:
-                continue
-            if words[0] == "quit":
-                break
-            try:
-                _fault(arduino, words)
-            except (ValueError, IndexError, KeyError):
-                print(f"? {line.strip()}", flush=True)
-    except KeyboardInterrupt:
-        pass
+        print(f"emulated Arduino on {args.link} -> {arduino.slave_name}", flush=True)
+        lines = _fault_lines(args.faults, stop)
+        if lines is not None:
+            print(FAULT_HELP, flush=True)
+            threading.Thread(target=_read_faults, args=(arduino, lines, stop), name="faults", daemon=True).start()
+        while not stop.wait(0.2):
+            pass
     finally:
         arduino.stop()
     return 0
+
+
+def _fault_lines(path: str | None, stop: threading.Event) -> Iterator[str] | None:
+    """Where faults come from: ``path`` ('-': stdin), else stdin if it is a terminal, else nowhere."""
+    if path == "-":
+        return iter(sys.stdin.readline, "") if sys.stdin else None
+    if path is not None:
+        return _fifo_lines(path, stop)
+    if sys.stdin is None or not sys.stdin.isatty():
+        return None  # started with stdin closed or redirected: nothing to read, nothing needed
+    # A background job reading its terminal is stopped by SIGTTIN ("Stopped (tty input)");
+    # ignored, the read fails with EIO instead, and the reader waits for the foreground.
+    signal.signal(signal.SIGTTIN, signal.SIG_IGN)
+    return _terminal_lines(stop)
+
+
+def _terminal_lines(stop: threading.Event) -> Iterator[str]:
+    fd = sys.stdin.fileno()
+    while not stop.is_set():
+        try:
+            if os.tcgetpgrp(fd) != os.getpgrp():
+                stop.wait(0.5)  # in the background: the terminal is not ours to read
+                continue
+            line = sys.stdin.readline()
+        except OSError:
+            stop.wait(0.5)
+            continue
+        if not line:
+            return
+        yield line
+
+
+def _fifo_lines(path: str, stop: threading.Event) -> Iterator[str]:
+    # O_RDWR: the open does not wait for a writer, and the last writer closing is no end of file.
+    with open(os.open(path, os.O_RDWR), encoding="utf-8", errors="replace") as fifo:
+        while not stop.is_set():
+            line = fifo.readline()
+            if not line:
+                return
+            yield line
+
+
+def _read_faults(arduino: EmulatedArduino, lines: Iterator[str], stop: threading.Event) -> None:
+    for line in lines:
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "quit":
+            stop.set()
+            return
+        try:
+            _fault(arduino, words)
+        except (ValueError, IndexError, KeyError):
+            print(f"? {line.strip()}", flush=True)
 
 
 def _fault(arduino: EmulatedArduino, words: list[str]) -> None:
@@ -424,6 +500,7 @@ def _fault(arduino: EmulatedArduino, words: list[str]) -> None:
         "truncate": lambda: arduino.truncate(int(words[1])),
         "silence": lambda: arduino.silence(float(words[1])),
         "reboot": arduino.reboot,
+        "deaf": lambda: arduino.deaf(float(words[1])),
         "vanish": lambda: arduino.vanish(float(words[1])),
         "place": lambda: arduino.place_ball(float(words[1]), float(words[2])),
         "hold": lambda: arduino.place_ball(float(words[1]), float(words[2]), hold=True),
