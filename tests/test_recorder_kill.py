@@ -17,7 +17,7 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
-from pamplate_bringup.bag_writer import TRUNCATED_SUFFIX, recover
+from pamplate_bringup.bag_writer import recover
 from pamplate_bringup.report import write_report
 from ros_processes import isolated_env, start, wait_for
 from rosbags.highlevel import AnyReader
@@ -85,7 +85,7 @@ def test_bag_is_readable_after_sigkill(ros_node, tmp_path):
 
     recovered = recover(bag)
     assert recovered.message_count == len(streamed)
-    assert (bag / f"bag.mcap{TRUNCATED_SUFFIX}").is_file()
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "experiment.yaml", "metadata.yaml"]  # in place
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         sequences = [reader.deserialize(raw, c.msgtype).sequence for c, _, raw in reader.messages()]
         qos = reader.connections[0].ext.offered_qos_profiles

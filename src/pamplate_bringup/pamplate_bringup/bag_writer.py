@@ -5,25 +5,28 @@ receive times. rosbags' MCAP writer keeps a chunk in memory until it holds 1 MiB
 never flushes the file, so a killed recorder would lose minutes of data; BagWriter
 closes the chunk and flushes the file every ``chunk_period`` instead. After a SIGKILL
 everything up to the last closed chunk is on disk and :func:`recover` turns it into a
-complete bag again.
+complete bag again, in place. A full disk (any OSError of the file) raises
+:class:`RecordingFailed` from ``write``/``flush``; :meth:`BagWriter.salvage` then
+cuts the file back to its last flushed chunk and recovers it.
 """
 
 from __future__ import annotations
 
+import io
 import os
-import shutil
 import struct
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.interfaces import Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.rosbag2.metadata import parse_qos
+from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -31,8 +34,11 @@ from rosbags.typesys.store import Typestore
 EXPERIMENT_KEY = "pamplate.experiment"
 #: File next to metadata.yaml with the same configuration, written as soon as the bag opens.
 EXPERIMENT_FILE = "experiment.yaml"
-#: Suffix the unreadable original MCAP file gets when :func:`recover` replaces it.
-TRUNCATED_SUFFIX = ".truncated"
+_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER = 0x02
+#: MCAP data-end record (crc 0: not computed) and a footer that says "no summary section".
+_DATA_END = struct.pack("<BQI", 0x0F, 4, 0)
+_EMPTY_FOOTER = struct.pack("<BQQQI", _FOOTER, 20, 0, 0, 0)
 
 _NS = 1_000_000_000
 
@@ -70,6 +76,10 @@ def offered_qos(profile) -> Qos:
     )
 
 
+class RecordingFailed(OSError):
+    """The bag file cannot take more (disk full, I/O error): stop writing, then :meth:`BagWriter.salvage`."""
+
+
 class BagWriter:
     """A rosbag2 bag being written; each closed chunk is flushed to the file at once."""
 
@@ -86,6 +96,8 @@ class BagWriter:
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(key, value)
         self._writer.open()
+        self._writer.storage.bio.flush()
+        self._flushed_size = self._writer.storage.bio.tell()  # the file's length after the last good flush
         self._last_flush = time.monotonic()
 
     def add_topic(self, topic: str, msgtype: str, qos_profiles: list[Qos]) -> Connection:
@@ -94,21 +106,42 @@ class BagWriter:
         return connection
 
     def write(self, connection: Connection, timestamp: int, data: bytes) -> None:
-        self._writer.write(connection, timestamp, data)
+        try:
+            self._writer.write(connection, timestamp, data)  # into the chunk in memory, unless it is full
+        except OSError as error:
+            raise RecordingFailed(error.errno, f"writing {self.path} failed: {error.strerror}") from error
         self.message_count += 1
         if time.monotonic() - self._last_flush >= self.chunk_period:
             self.flush()
 
     def flush(self) -> None:
-        """Close the pending chunk (if it holds anything) and push the file to the OS."""
+        """Close the pending chunk (if it holds anything) and push the file to the OS.
+
+        RecordingFailed when the file cannot take it."""
         storage = self._writer.storage
         if storage is None:
             return
-        if storage.chunk.bio.tell():
-            storage.close_chunk()
-            self.chunk_count += 1
-        storage.bio.flush()
+        try:
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+                self.chunk_count += 1
+            storage.bio.flush()
+        except OSError as error:
+            raise RecordingFailed(error.errno, f"writing {self.path} failed: {error.strerror}") from error
+        self._flushed_size = storage.bio.tell()
         self._last_flush = time.monotonic()
+
+    def salvage(self) -> Recovery:
+        """After RecordingFailed: drop what did not fit, keep every flushed chunk, and complete
+        the bag in place (:func:`recover`); OSError if even that does not fit."""
+        storage, self._writer.storage = self._writer.storage, None
+        if storage is not None:
+            try:
+                storage.bio.close()  # its buffer still holds what failed: the close fails the same way
+            except OSError:
+                pass
+            os.truncate(storage.path, self._flushed_size)
+        return recover(self.path)
 
     def close(self) -> None:
         """Write the summary section and metadata.yaml: a complete bag."""
@@ -127,55 +160,109 @@ def is_complete(bag: Path) -> bool:
     return (Path(bag) / "metadata.yaml").is_file()
 
 
-def recover(bag: Path | str, typestore: Typestore | None = None) -> Recovery:
-    """Rebuild a bag whose recorder died (no metadata.yaml, MCAP without summary).
+def mcap_file(bag: Path) -> Path:
+    """The bag's one MCAP file, whatever the folder is called now."""
+    found = sorted(Path(bag).glob("*.mcap"))
+    if len(found) != 1:
+        raise FileNotFoundError(f"{bag} holds {len(found)} .mcap files, not one: nothing to recover")
+    return found[0]
 
-    Reads the MCAP stream record by record up to the first incomplete one (the mcap
-    library's stream reader), and writes those messages as a complete bag in place.
-    The original file is kept as ``<name>.mcap.truncated``.
+
+def _complete_records_end(path: Path) -> int:
+    """Offset just past the last complete top-level MCAP record (opcode u8, length u64, content)."""
+    size = path.stat().st_size
+    with path.open("rb") as stream:
+        position = len(_MAGIC)
+        stream.seek(position)
+        while (header := stream.read(9)) and len(header) == 9:
+            opcode, length = struct.unpack("<BQ", header)
+            if opcode == _FOOTER or position + 9 + length > size:
+                break
+            position += 9 + length
+            stream.seek(position)
+    return position
+
+
+def recover(bag: Path | str) -> Recovery:
+    """Complete, in place, a bag whose recorder died or ran out of disk (no metadata.yaml,
+    MCAP without summary).
+
+    Cuts the MCAP file after its last complete record, ends it with a data-end record
+    and a footer without summary (readers then scan the file, as rosbags does), and
+    writes metadata.yaml from what the file holds (the mcap library's stream reader).
+    Needs a few kilobytes of free space, not another copy; the folder may have been
+    renamed since it was recorded.
     """
     bag = Path(bag)
     if is_complete(bag):
         raise ValueError(f"{bag} is a complete bag (it has metadata.yaml); nothing to recover")
-    original = bag / f"{bag.name}.mcap"
-    if not original.is_file():
-        raise FileNotFoundError(f"{bag} holds no {original.name} to recover")
+    path = mcap_file(bag)
+    end = _complete_records_end(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    messages: list[Message] = []
-    with original.open("rb") as stream:
+    counts: dict[int, int] = {}
+    times: list[int] = []
+    with path.open("rb") as stream:
         try:
-            for record in StreamReader(stream).records:
+            for record in StreamReader(_Prefix(stream, end)).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
                     channels[record.id] = record
+                    counts.setdefault(record.id, 0)
                 elif isinstance(record, Message):
-                    messages.append(record)
+                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                    times.append(record.log_time)
         except (McapError, EOFError, struct.error, ValueError):
-            pass  # the record the kill interrupted: everything before it is kept
-    store = typestore or get_typestore(Stores.ROS2_JAZZY)
-    for schema in schemas.values():
-        if schema.name not in store.fielddefs:
-            store.register(get_types_from_msg(schema.data.decode(), schema.name))
+            pass  # the end of the complete records
+    with path.open("r+b") as stream:
+        stream.truncate(end)
+        stream.seek(end)
+        stream.write(_DATA_END + _EMPTY_FOOTER + _MAGIC)
+        stream.flush()
+        os.fsync(stream.fileno())
     custom = {}
     experiment = bag / EXPERIMENT_FILE
     if experiment.is_file():
         custom[EXPERIMENT_KEY] = experiment.read_text()
-    custom["pamplate.recovered"] = (
-        f"recorder did not close the bag; {len(messages)} messages recovered from {original.name}")
-    staging = bag / ".recovering" / bag.name
-    shutil.rmtree(staging.parent, ignore_errors=True)
-    writer = BagWriter(staging, store, custom_data=custom)
-    connections = {}
-    for channel_id, channel in channels.items():
-        qos = parse_qos(channel.metadata.get("offered_qos_profiles", "[]"))
-        connections[channel_id] = writer.add_topic(channel.topic, schemas[channel.schema_id].name, qos)
-    for message in sorted(messages, key=lambda m: m.log_time):
-        writer.write(connections[message.channel_id], message.log_time, message.data)
-    writer.close()
-    os.replace(original, original.with_name(original.name + TRUNCATED_SUFFIX))
-    os.replace(staging / original.name, original)
-    os.replace(staging / "metadata.yaml", bag / "metadata.yaml")
-    shutil.rmtree(staging.parent)
-    return Recovery(bag, len(messages))
+    custom["pamplate.recovered"] = f"recorder did not close the bag; {len(times)} messages recovered from {path.name}"
+    topics = [{
+        "topic_metadata": {
+            "name": channel.topic,
+            "type": schemas[channel.schema_id].name if channel.schema_id in schemas else "",
+            "serialization_format": channel.message_encoding,
+            "offered_qos_profiles": dump_qos_v9(parse_qos(channel.metadata.get("offered_qos_profiles", "[]"))),
+            "type_description_hash": "",
+        },
+        "message_count": counts[channel_id],
+    } for channel_id, channel in channels.items()]
+    start = min(times, default=0)
+    duration = max(times, default=0) - start
+    span = {"starting_time": {"nanoseconds_since_epoch": start}, "duration": {"nanoseconds": duration},
+            "message_count": len(times)}
+    metadata = {"rosbag2_bagfile_information": {
+        "version": 9, "storage_identifier": "mcap", "relative_file_paths": [path.name],
+        "duration": span["duration"], "starting_time": span["starting_time"], "message_count": len(times),
+        "topics_with_message_count": topics, "compression_format": "", "compression_mode": "",
+        "files": [{"path": path.name, **span}], "custom_data": custom, "ros_distro": "rosbags",
+    }}
+    staged = bag / "metadata.yaml.tmp"
+    staged.write_text(yaml.safe_dump(metadata, sort_keys=False))
+    os.replace(staged, bag / "metadata.yaml")
+    return Recovery(bag, len(times))
+
+
+class _Prefix(io.RawIOBase):
+    """The first ``end`` bytes of ``stream``: the reader stops at the cut, not in the tail."""
+
+    def __init__(self, stream, end: int) -> None:
+        self._stream, self._left = stream, end
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        data = self._stream.read(min(len(buffer), self._left))
+        self._left -= len(data)
+        buffer[:len(data)] = data
+        return len(data)

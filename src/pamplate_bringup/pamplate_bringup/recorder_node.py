@@ -8,6 +8,8 @@ subscriptions); nothing is decoded.
 
 from __future__ import annotations
 
+import signal
+import sys
 import time
 from datetime import datetime
 from pathlib import Path
@@ -22,12 +24,21 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
 
-from pamplate_bringup.bag_writer import EXPERIMENT_FILE, EXPERIMENT_KEY, BagWriter, offered_qos, typestore_with
+from pamplate_bringup.bag_writer import (
+    EXPERIMENT_FILE,
+    EXPERIMENT_KEY,
+    BagWriter,
+    RecordingFailed,
+    offered_qos,
+    typestore_with,
+)
 from pamplate_bringup.experiment_config import runs_dir
 
 #: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
 QUEUE_DEPTH = 200
 DISCOVERY_PERIOD = 0.1  # [s]
+#: Exit code of a recorder that had to stop recording (disk full, I/O error).
+RECORDING_FAILED = 1
 
 
 def type_name(msg_type: type) -> str:
@@ -80,9 +91,10 @@ class Recorder(Node):
                              custom_data={EXPERIMENT_KEY: config_text})
         (self.path / EXPERIMENT_FILE).write_text(config_text)
         self.counts: dict[str, int] = {}
+        self.failure: OSError | None = None
         self.started = time.monotonic()
         self.create_timer(DISCOVERY_PERIOD, self._discover)
-        self.create_timer(chunk_period, self.bag.flush)
+        self.create_timer(chunk_period, self._flush)
         self.get_logger().info(f"recording {len(self.wanted)} topics to {self.path}")
 
     def _experiment_text(self, path: str) -> str:
@@ -117,13 +129,43 @@ class Recorder(Node):
         clock = self.get_clock()
 
         def write(data: bytes) -> None:
-            self.bag.write(connection, clock.now().nanoseconds, data)
+            if self.failure is not None:
+                return
+            try:
+                self.bag.write(connection, clock.now().nanoseconds, data)
+            except RecordingFailed as error:
+                self._stop_recording(error)
+                return
             self.counts[name] += 1
 
         return write
 
+    def _flush(self) -> None:
+        if self.failure is None:
+            try:
+                self.bag.flush()
+            except RecordingFailed as error:
+                self._stop_recording(error)
+
+    def _stop_recording(self, error: OSError) -> None:
+        """Disk full (or an I/O error): keep what was flushed, complete the bag, say so once, and stop
+        the node (exit code RECORDING_FAILED); the other nodes are processes of their own."""
+        self.failure = error
+        try:
+            kept = f"the bag keeps {self.bag.salvage().message_count} messages and has its metadata"
+        except OSError as again:
+            kept = f"the bag could not be completed either ({again}): free space, then run its recovery"
+        self.get_logger().error(f"recording stopped: {error}; {kept}: {self.path}")
+        signal.raise_signal(signal.SIGTERM)  # ends the spin like a Ctrl-C; main exits non-zero
+
     def close(self) -> None:
-        self.bag.close()
+        if self.failure is not None:
+            return  # completed (or not) when it failed, and said so
+        try:
+            self.bag.close()
+        except OSError as error:  # the summary did not fit
+            self._stop_recording(RecordingFailed(error.errno, f"closing {self.path} failed: {error.strerror}"))
+            return
         elapsed = time.monotonic() - self.started
         total = sum(self.counts.values())
         per_topic = ", ".join(f"{name} {count}" for name, count in self.counts.items())
@@ -136,4 +178,12 @@ def main(args=None):
     # The EventsExecutor of node_runtime costs a third of the default one's CPU per message
     # here (bench/recorder_throughput.py). The bag is closed on the way out, not in a
     # shutdown callback: those do not run on Ctrl-C.
-    run("recorder", Recorder, args, before_destroy=Recorder.close, start_errors=(ValueError, OSError, WriterError))
+    recorders = []
+
+    def make() -> Recorder:
+        recorders.append(Recorder())
+        return recorders[-1]
+
+    run("recorder", make, args, before_destroy=Recorder.close, start_errors=(ValueError, OSError, WriterError))
+    if recorders and recorders[0].failure is not None:
+        sys.exit(RECORDING_FAILED)

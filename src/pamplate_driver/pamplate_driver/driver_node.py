@@ -134,8 +134,8 @@ Parameters (serial.*, commands.*, touchscreen.*, imu.*) come after --ros-args:
 def parse_help(argv: list[str]) -> None:
     """Answer ``--help`` before rclpy starts; everything from ``--ros-args`` on is rclpy's."""
     ours = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
-    parser = argparse.ArgumentParser(prog="driver", description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.parse_args(ours)
+    argparse.ArgumentParser(prog="driver", description=USAGE,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(ours)
 
 
 def main(args=None) -> None:

@@ -24,7 +24,16 @@ from typing import Any
 import serial
 
 from pamplate_driver.output import OutputPath
-from pamplate_driver.protocol import DELIMITER, PROTOCOL_VERSION, Command, Frame, Hello, HelloRequest, StreamDecoder, encode
+from pamplate_driver.protocol import (
+    DELIMITER,
+    PROTOCOL_VERSION,
+    Command,
+    Frame,
+    Hello,
+    HelloRequest,
+    StreamDecoder,
+    encode,
+)
 from pamplate_driver.throttle import Throttle
 
 #: [s] a missing port is reported at most this often (it is retried every reconnect_period).
