@@ -10,12 +10,12 @@ are checked against firmware/protocol_vectors.txt.
 
 from __future__ import annotations
 
+import binascii
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field, fields
 
 from cobs import cobs
-from crc import Calculator, Crc16
 
 PROTOCOL_VERSION = 1
 #: Longest packet (header + payload + CRC) either side accepts, before COBS.
@@ -23,8 +23,10 @@ MAX_PACKET = 64
 DELIMITER = b"\x00"
 HEADER = struct.Struct("<BH")
 CRC = struct.Struct("<H")
-#: CRC-16/IBM-3740 (a.k.a. CCITT-FALSE): poly 0x1021, init 0xFFFF, check 0x29B1.
-_crc16 = Calculator(Crc16.IBM_3740, optimized=True)
+#: CRC-16/IBM-3740 (a.k.a. CCITT-FALSE): poly 0x1021, init 0xFFFF, check 0x29B1. The standard
+#: library's crc_hqx is this CRC with the initial value given: 0.13 us for a 40-byte packet,
+#: against 111 us with the ``crc`` package (measured on the shared 2-core VM, load 20).
+CRC_INIT = 0xFFFF
 
 # Sensor frame flags.
 FLAG_TOUCHING = 0x01  # pressure at or above the touch threshold
@@ -181,7 +183,7 @@ Frame = Hello | Sensor | Status | Fault | Command | Config | HelloRequest
 
 
 def crc16(data: bytes) -> int:
-    return _crc16.checksum(data)
+    return binascii.crc_hqx(data, CRC_INIT)
 
 
 def encode(frame: Frame, sequence: int) -> bytes:
