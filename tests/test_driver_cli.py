@@ -92,7 +92,6 @@ def test_emulator_runs_as_a_background_job_of_a_terminal(tmp_path):
         time.sleep(1.5)  # a read of the terminal from the background would have stopped it by now
         assert state(job) != "T", "stopped: it read the terminal from the background (SIGTTIN)"
         assert shell.poll() is None
-        Path(f"/proc/{job}").exists()
         subprocess.run(["kill", "-TERM", str(job)], check=True)
         assert shell.wait(timeout=10) == 0
     finally:
