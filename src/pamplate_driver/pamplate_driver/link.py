@@ -156,8 +156,8 @@ class SerialLink:
     def echoed(self, command_sequence: int, received_ns: int) -> None:
         """The device reports ``command_sequence`` applied (a SENSOR frame)."""
         with self._output_lock:
-            self.output.echoed(command_sequence, received_ns)
-            self._output_lock.notify()
+            if self.output.echoed(command_sequence, received_ns):
+                self._output_lock.notify()  # only then: no wake-up of the writer per sensor frame
 
     def device_restarted(self) -> None:
         """The firmware started again: what was in flight to it is gone."""

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from pamplate_driver.commands import neutral
 from pamplate_driver.protocol import Command, Frame
 
-#: Commands written and not yet echoed by the device: 60 bytes, what the firmware's 64-byte
-#: receive buffer holds; 20 ms of commands at 200 Hz (an echo normally comes within 5-10 ms).
-MAX_IN_FLIGHT = 4
+#: Commands written and not yet echoed by the device: 40 ms of commands at 200 Hz (an echo
+#: normally comes 5-10 ms after the write; a busy host stretches that), 120 bytes.
+MAX_IN_FLIGHT = 8
 #: Control frames waiting to be written (CONFIG and HELLO_REQUEST come one at a time).
 CONTROL_DEPTH = 4
 
@@ -84,8 +84,10 @@ class OutputPath:
             self.counters.control_dropped += 1
         self._control.append(frame)
 
-    def echoed(self, command_sequence: int, now_ns: int) -> None:
-        """A SENSOR frame says the device applied ``command_sequence``: it and all before it arrived."""
+    def echoed(self, command_sequence: int, now_ns: int) -> bool:
+        """A SENSOR frame says the device applied ``command_sequence``: it and all before it arrived.
+
+        True when a command waits in the slot (the writer has something to do)."""
         for k, entry in enumerate(self._in_flight):
             if entry.sequence == command_sequence:
                 echo = now_ns - entry.written_ns
@@ -95,7 +97,8 @@ class OutputPath:
                     self._in_flight.popleft()
                 if not self._in_flight:
                     self._neutral_written = False
-                return
+                break
+        return self._slot is not None
 
     def take(self, now_ns: int) -> tuple[Frame, int | None] | None:
         """The next frame to write and its stamp (None for control frames), or None."""
