@@ -28,22 +28,47 @@ const uint16_t PWM_TOP = 7999;           // 16 MHz / 8000 = 2 kHz, 8000 steps (1
 const uint16_t NEUTRAL_MV = 5000;
 const uint16_t MAX_MV = 10000;
 const uint32_t STATUS_PERIOD_MS = 100;
+const uint8_t WATCHDOG_PRESCALER = _BV(WDP1) | _BV(WDP0);  // 0.125 s to the interrupt, as much again to the reset
 const uint8_t MPU_ADDRESS = 0x68;
 const uint32_t WIRE_TIMEOUT_US = 2000;   // a hung I2C bus costs at most 2 ms, then it is reset
 const uint32_t IMU_RETRY_MS = 1000;
+const uint8_t RX_BYTES_PER_CALL = 32;     // receive() work per call, so a flood cannot starve the loop
+const uint16_t FAULT_INTERVAL_MS = 100;   // at most one FAULT frame per code this often (counters say the rest)
 const char FIRMWARE_NAME[16] = "pamplate-mega";
 const uint8_t FIRMWARE_MAJOR = 1, FIRMWARE_MINOR = 0, FIRMWARE_PATCH = 0;
 
 // The reset cause, saved before anything clears it. After a watchdog reset the
-// ATmega2560 keeps the watchdog running at its shortest timeout; the Mega's
-// bootloader does not stop it, so it is switched off here, in .init3, before the C
-// runtime start-up (and long before setup()), or the board would reset forever.
+// ATmega2560 keeps the watchdog running at its shortest timeout, so it is switched
+// off here, in .init3, before the C runtime start-up (and long before setup()), or a
+// bootloader-less board would reset forever.
+//
+// The Mega's stock bootloader (stk500v2) reads and clears MCUSR itself, so behind it
+// MCUSR is always 0. Then the cause comes from a marker in .noinit RAM, which a reset
+// keeps and power-on fills with noise: RUNNING from setup() on, WATCHDOG written by
+// the watchdog interrupt just before the watchdog resets the board (docs/protocol.md,
+// HELLO). The marker is two words, the second the complement of the first.
+const uint8_t CAUSE_FROM_MARKER = 0x80;  // reset_cause bit: MCUSR read 0, cause inferred from RAM
+const uint16_t MARKER_RUNNING = 0x52A1, MARKER_WATCHDOG = 0x57D0;
 uint8_t reset_cause __attribute__((section(".noinit")));
+uint16_t reset_marker[2] __attribute__((section(".noinit")));
 void early_watchdog_off(void) __attribute__((naked, used, section(".init3")));
 void early_watchdog_off(void) {
   reset_cause = MCUSR;
   MCUSR = 0;
   wdt_disable();
+}
+
+static void set_marker(uint16_t marker) {
+  reset_marker[0] = marker;
+  reset_marker[1] = (uint16_t)~marker;
+}
+
+static uint8_t infer_reset_cause(void) {
+  if (reset_cause != 0) return reset_cause;  // no bootloader in front: MCUSR is the truth
+  if (reset_marker[1] != (uint16_t)~reset_marker[0]) return CAUSE_FROM_MARKER | _BV(PORF);  // RAM noise
+  if (reset_marker[0] == MARKER_WATCHDOG) return CAUSE_FROM_MARKER | _BV(WDRF);
+  if (reset_marker[0] == MARKER_RUNNING) return CAUSE_FROM_MARKER | _BV(EXTRF);
+  return CAUSE_FROM_MARKER;  // a marker of another firmware: unknown
 }
 
 static uint16_t tx_sequence;
@@ -59,6 +84,11 @@ static uint32_t imu_retry_ms;
 static uint16_t fault_flags;
 static pp_status counters;  // the counter fields of the STATUS frame
 static uint32_t next_cycle_us, next_status_ms;
+static uint32_t fault_sent_ms[PP_FAULT_LOOP_OVERRUN + 1];
+static bool fault_ever_sent[PP_FAULT_LOOP_OVERRUN + 1];
+static bool hello_requested, status_requested;  // answered from loop(), one frame each at most
+static int32_t last_command_frame = -1;          // header sequence of the last COMMAND applied
+static uint8_t boot_cause;                       // infer_reset_cause() at boot, for every HELLO
 
 static void send(pp_frame *frame) {
   uint8_t wire[PP_MAX_WIRE];
@@ -70,6 +100,10 @@ static void send(pp_frame *frame) {
 static uint16_t fault_bit(uint8_t fault) { return 1u << (fault - 1); }
 
 static void send_fault(uint8_t code, uint16_t detail) {
+  uint32_t now = millis();
+  if (fault_ever_sent[code] && now - fault_sent_ms[code] < FAULT_INTERVAL_MS) return;
+  fault_ever_sent[code] = true;
+  fault_sent_ms[code] = now;
   pp_frame frame;
   frame.type = PP_FAULT;
   frame.u.fault.code = code;
@@ -85,7 +119,7 @@ static void send_hello(void) {
   h->firmware_major = FIRMWARE_MAJOR;
   h->firmware_minor = FIRMWARE_MINOR;
   h->firmware_patch = FIRMWARE_PATCH;
-  h->reset_cause = reset_cause;
+  h->reset_cause = boot_cause;
   h->sensor_period_us = SENSOR_PERIOD_US;
   h->command_timeout_ms = command_timeout_ms;
   h->touch_threshold = touch_threshold;
@@ -151,6 +185,10 @@ static void handle(const pp_frame *frame) {
   counters.rx_frames++;
   switch (frame->type) {
     case PP_COMMAND:
+      // The same frame twice (a host or link replaying it) must not hold the valves
+      // past the command watchdog: apply each frame once.
+      if ((int32_t)frame->sequence == last_command_frame) break;
+      last_command_frame = frame->sequence;
       set_valves(frame->u.command.valve_x_mv, frame->u.command.valve_y_mv);
       command_sequence = frame->u.command.command_sequence;
       last_command_ms = millis();
@@ -160,10 +198,11 @@ static void handle(const pp_frame *frame) {
     case PP_CONFIG:
       command_timeout_ms = constrain(frame->u.config.command_timeout_ms, 20, 1000);
       touch_threshold = constrain(frame->u.config.touch_threshold, 1, 1023);
-      send_status();
+      last_command_frame = -1;  // a (re)connected host counts its frames from 0 again
+      status_requested = true;
       break;
     case PP_HELLO_REQUEST:
-      send_hello();
+      hello_requested = true;
       break;
     default:
       break;  // a device frame echoed back: ignore
@@ -172,7 +211,7 @@ static void handle(const pp_frame *frame) {
 
 static void receive(void) {
   pp_frame frame;
-  while (Serial.available() > 0) {
+  for (uint8_t budget = RX_BYTES_PER_CALL; budget > 0 && Serial.available() > 0; budget--) {
     int result = pp_receive(&receiver, (uint8_t)Serial.read(), &frame);
     if (result == 1) {
       handle(&frame);
@@ -327,9 +366,33 @@ static void sensor_cycle(uint32_t start_us) {
   send(&frame);
 }
 
+// A hang: the watchdog interrupt comes first (WDIE and WDE both set), puts the valves
+// to neutral at once and leaves the marker; the reset follows 15 ms later. With
+// interrupts off the interrupt cannot run and the reset comes one period later still.
+ISR(WDT_vect) {
+  set_marker(MARKER_WATCHDOG);
+  set_valves(NEUTRAL_MV, NEUTRAL_MV);
+  wdt_enable(WDTO_15MS);
+  for (;;) {
+  }
+}
+
+static void watchdog_start(void) {
+  cli();
+  wdt_reset();
+  WDTCSR = _BV(WDCE) | _BV(WDE);
+  WDTCSR = _BV(WDIE) | _BV(WDE) | WATCHDOG_PRESCALER;
+  sei();
+}
+
 void setup() {
   valves_start_neutral();
   Serial.begin(BAUD);
+  // A delimiter first: whatever half frame the host holds from before the reset ends
+  // here, and HELLO arrives whole.
+  Serial.write((uint8_t)0);
+  boot_cause = infer_reset_cause();
+  set_marker(MARKER_RUNNING);
   send_hello();  // first, so that the host hears any fault that follows
   Wire.begin();
   Wire.setClock(400000);
@@ -338,13 +401,21 @@ void setup() {
   imu_retry_ms = millis();
   next_cycle_us = micros();
   next_status_ms = millis();
-  wdt_enable(WDTO_250MS);  // the loop takes ~3 ms; a hang resets the board (valves neutral)
+  watchdog_start();  // the loop takes ~3 ms; a hang resets the board (valves neutral)
 }
 
 void loop() {
   wdt_reset();
   receive();
   command_watchdog();
+  if (hello_requested) {
+    hello_requested = false;
+    send_hello();
+  }
+  if (status_requested) {
+    status_requested = false;
+    send_status();
+  }
   uint32_t now = micros();
   if ((int32_t)(now - next_cycle_us) < 0) return;
   uint32_t late = now - next_cycle_us;

@@ -1,0 +1,154 @@
+"""The firmware's real binary on the simulated rig (firmware/simavr, docs/firmware.md).
+
+``build(out)`` compiles the firmware and the simavr harness; ``Board`` runs the ELF in
+lock-step: simulated time advances only in ``run(us)``, which returns what the firmware
+sent on UART0 meanwhile, so the tests do not depend on the machine's load. The
+resistive touchscreen, the MPU6050 and the valve PWM pins are parts of the harness.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+from pamplate_driver import protocol as p
+
+ROOT = Path(__file__).resolve().parents[1]
+FIRMWARE = ROOT / "firmware"
+BOOTLOADER = Path("/usr/share/arduino/hardware/arduino/avr/bootloaders/stk500v2/stk500boot_v2_mega2560.hex")
+VCC_MV = 5000.0
+PWM_STEPS = 8000  # Timer1 TOP + 1
+
+
+@dataclass(frozen=True)
+class Build:
+    elf: Path
+    harness: Path
+
+
+def build(out: Path) -> Build:
+    """The firmware ELF and the harness executable, made into ``out`` (incremental)."""
+    for directory in (FIRMWARE, FIRMWARE / "simavr"):
+        result = subprocess.run(["make", "-C", str(directory), f"BUILD={out}", "-j2"],
+                                capture_output=True, text=True, timeout=600)
+        if result.returncode != 0:
+            raise RuntimeError(result.stdout[-3000:] + result.stderr[-3000:])
+    return Build(out / "pamplate_firmware.elf", out / "pamplate_board")
+
+
+@dataclass(frozen=True)
+class Conversion:
+    """One ADC conversion the firmware started, as the harness answered it."""
+
+    time_us: float
+    channel: int  # ADC0..3 = X+, X-, Y+, Y-
+    config: int  # DDRF bits 0-3 | PORTF bits 0-3 << 4 at that moment
+    settled_us: float  # since the plate drive last changed
+    mv: int
+
+
+class Board:
+    """One simulated board in lock-step; ``frames()`` decodes what it sent."""
+
+    def __init__(self, built: Build, bootloader: bool = False, imu: bool = True) -> None:
+        args = [str(built.harness), str(built.elf), "--lockstep"]
+        if bootloader:
+            args += ["--bootloader", str(BOOTLOADER)]
+        if not imu:
+            args.append("--no-imu")
+        self._process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self.time_us = 0.0
+        self.resets = 0
+        self.decoder = p.StreamDecoder()
+        self._sequence = 0
+
+    def __enter__(self) -> Board:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._process.poll() is None:
+            self._process.stdin.close()
+            self._process.wait(timeout=10)
+
+    def _ask(self, line: str) -> dict[str, str]:
+        self._process.stdin.write(line + "\n")
+        reply = self._process.stdout.readline().split()
+        if not reply or reply[0] != "ok":
+            raise RuntimeError(f"harness: {line!r} -> {' '.join(reply) or 'no answer (exited?)'}")
+        return dict(word.split("=", 1) for word in reply[1:] if "=" in word) | {"_": " ".join(reply[1:])}
+
+    def run(self, us: float) -> bytes:
+        """Advance simulated time by ``us``; the bytes the firmware sent meanwhile."""
+        reply = self._ask(f"run {us}")
+        self.time_us = float(reply["t_us"])
+        self.resets = int(reply["resets"])
+        self.first_byte_us = float(reply["first_us"])
+        return b"" if reply["out"] == "-" else bytes.fromhex(reply["out"])
+
+    def frames(self, us: float) -> list[tuple[int, p.Frame]]:
+        """Run ``us`` and decode what came out (the decoder keeps partial frames)."""
+        return list(self.decoder.feed(self.run(us)))
+
+    def send(self, data: bytes) -> None:
+        """Bytes onto the host-to-board line, one byte time (40 us) apart."""
+        self._ask(f"send {data.hex()}")
+
+    def send_frame(self, frame: p.Frame, sequence: int | None = None) -> None:
+        if sequence is None:
+            sequence, self._sequence = self._sequence, self._sequence + 1
+        self.send(p.encode(frame, sequence))
+
+    def touch(self, xf: float, yf: float, contact_ohm: float = 500.0) -> None:
+        """Ball at fractions (xf from X- to X+, yf from Y- to Y+); contact_ohm <= 0 lifts it."""
+        self._ask(f"touch {xf} {yf} {contact_ohm}")
+
+    def lift(self) -> None:
+        self.touch(0.5, 0.5, -1)
+
+    def mpu(self, accel: tuple[int, int, int], gyro: tuple[int, int, int]) -> None:
+        """Raw register values the MPU6050 returns once the firmware has woken it."""
+        self._ask(f"mpu {' '.join(str(v) for v in (*accel, *gyro))}")
+
+    def imu(self) -> dict[str, int]:
+        return {k: int(v) for k, v in self._ask("imu").items() if k != "_"}
+
+    def plug_imu(self, present: bool) -> None:
+        self._ask("plug" if present else "unplug")
+
+    def pwm(self) -> dict[str, float]:
+        """Compare registers now, and each pin's measured duty since the last call."""
+        return {k: float(v) for k, v in self._ask("pwm").items() if k != "_"}
+
+    def conversions(self) -> list[Conversion]:
+        log = self._ask("adc")["log"]
+        if log == "-":
+            return []
+        return [Conversion(float(t), int(c), int(g), float(s), int(mv))
+                for t, c, g, s, mv in (entry.split(":") for entry in log.split(","))]
+
+    def peek(self, address: int) -> int:
+        return int(self._ask(f"peek {address}")["_"])
+
+    def reset(self) -> None:
+        """External reset: the DTR pulse of a port open."""
+        self._ask("reset")
+
+    def power_cycle(self) -> None:
+        self._ask("power")
+
+    def hang(self) -> None:
+        """Stick the CPU in a loop with interrupts off (a firmware hang)."""
+        self._ask("hang")
+
+
+def expected_counts(mv: float) -> int:
+    """The ATmega2560's 10-bit conversion of ``mv`` against AVCC = 5 V."""
+    return min(1023, int(mv * 1024 / VCC_MV))
+
+
+def of_type(frames: list[tuple[int, p.Frame]], kind: type) -> list:
+    return [frame for _, frame in frames if isinstance(frame, kind)]
