@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Debian packages the test suite needs besides the Python venv: the AVR toolchain and
-# the Arduino core that tests/test_firmware_compile.py builds the firmware with.
+# the Arduino core that tests/test_firmware_compile.py builds the firmware with, and
+# simavr's library that the firmware-in-the-loop harness (firmware/simavr) links.
 # Idempotent: does nothing when the tools are there; as root with apt-get it installs
 # what is missing (one `apt-get update`), otherwise it prints the command and fails.
 set -euo pipefail
 
-packages=(make gcc-avr binutils-avr avr-libc arduino-core-avr)
+packages=(make gcc-avr binutils-avr avr-libc arduino-core-avr gcc pkg-config simavr libsimavr-dev libsimavrparts1 libelf-dev)
 core=/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h
 
 missing=()
@@ -14,14 +15,20 @@ command -v avr-g++ >/dev/null || missing+=(gcc-avr)
 command -v avr-objcopy >/dev/null || missing+=(binutils-avr)
 [[ -f /usr/lib/avr/include/avr/io.h ]] || missing+=(avr-libc)
 [[ -f $core ]] || missing+=(arduino-core-avr)
+command -v cc >/dev/null || missing+=(gcc)
+command -v pkg-config >/dev/null || missing+=(pkg-config)
+command -v simavr >/dev/null || missing+=(simavr)
+[[ -f /usr/include/simavr/sim_avr.h ]] || missing+=(libsimavr-dev)
+ldconfig -p 2>/dev/null | grep -q libsimavrparts.so.1 || missing+=(libsimavrparts1)
+[[ -f /usr/include/libelf.h ]] || missing+=(libelf-dev)
 ((${#missing[@]})) || exit 0
 
 if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
-  echo "pamplate: installing ${missing[*]} (firmware compile test)" >&2
+  echo "pamplate: installing ${missing[*]} (firmware compile and simulator tests)" >&2
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq >&2
   apt-get install -y -qq --no-install-recommends "${packages[@]}" >&2
 else
-  echo "pamplate: the firmware test needs: sudo apt-get install ${packages[*]}" >&2
+  echo "pamplate: the firmware tests need: sudo apt-get install ${packages[*]}" >&2
   exit 1
 fi
