@@ -8,7 +8,11 @@ resistive touchscreen, the MPU6050 and the valve PWM pins are parts of the harne
 
 from __future__ import annotations
 
+import atexit
+import functools
+import shutil
 import subprocess
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +39,14 @@ def build(out: Path) -> Build:
         if result.returncode != 0:
             raise RuntimeError(result.stdout[-3000:] + result.stderr[-3000:])
     return Build(out / "pamplate_firmware.elf", out / "pamplate_board")
+
+
+@functools.cache
+def built() -> Build:
+    """One build per test process, removed at exit."""
+    out = Path(tempfile.mkdtemp(prefix="pamplate-firmware-"))
+    atexit.register(shutil.rmtree, out, True)
+    return build(out)
 
 
 @dataclass(frozen=True)
@@ -97,6 +109,16 @@ class Board:
         """Bytes onto the host-to-board line, one byte time (40 us) apart."""
         self._ask(f"send {data.hex()}")
 
+    def until(self, condition, limit_us: float, step_us: float = 1000.0) -> list[tuple[int, p.Frame]]:
+        """Run in steps until ``condition(frames so far)`` holds; the frames, or AssertionError."""
+        seen: list[tuple[int, p.Frame]] = []
+        end = self.time_us + limit_us
+        while self.time_us < end:
+            seen += self.frames(step_us)
+            if condition(seen):
+                return seen
+        raise AssertionError(f"not within {limit_us / 1000:.0f} ms: {condition.__doc__ or condition}")
+
     def send_frame(self, frame: p.Frame, sequence: int | None = None) -> None:
         if sequence is None:
             sequence, self._sequence = self._sequence, self._sequence + 1
@@ -140,9 +162,9 @@ class Board:
     def power_cycle(self) -> None:
         self._ask("power")
 
-    def hang(self) -> None:
-        """Stick the CPU in a loop with interrupts off (a firmware hang)."""
-        self._ask("hang")
+    def hang(self, interrupts: bool = False) -> None:
+        """Stick the CPU in a loop (a firmware hang), interrupts off or left on."""
+        self._ask(f"hang {int(interrupts)}")
 
 
 def expected_counts(mv: float) -> int:

@@ -46,7 +46,9 @@ const uint8_t FIRMWARE_MAJOR = 1, FIRMWARE_MINOR = 0, FIRMWARE_PATCH = 0;
 // MCUSR is always 0. Then the cause comes from a marker in .noinit RAM, which a reset
 // keeps and power-on fills with noise: RUNNING from setup() on, WATCHDOG written by
 // the watchdog interrupt just before the watchdog resets the board (docs/protocol.md,
-// HELLO). The marker is two words, the second the complement of the first.
+// HELLO). The marker is two words, the second the complement of the first. RUNNING
+// left over means a reset that kept RAM: external (DTR, the reset button) or a
+// watchdog reset whose interrupt could not run; the firmware cannot tell which.
 const uint8_t CAUSE_FROM_MARKER = 0x80;  // reset_cause bit: MCUSR read 0, cause inferred from RAM
 const uint16_t MARKER_RUNNING = 0x52A1, MARKER_WATCHDOG = 0x57D0;
 uint8_t reset_cause __attribute__((section(".noinit")));
@@ -67,8 +69,7 @@ static uint8_t infer_reset_cause(void) {
   if (reset_cause != 0) return reset_cause;  // no bootloader in front: MCUSR is the truth
   if (reset_marker[1] != (uint16_t)~reset_marker[0]) return CAUSE_FROM_MARKER | _BV(PORF);  // RAM noise
   if (reset_marker[0] == MARKER_WATCHDOG) return CAUSE_FROM_MARKER | _BV(WDRF);
-  if (reset_marker[0] == MARKER_RUNNING) return CAUSE_FROM_MARKER | _BV(EXTRF);
-  return CAUSE_FROM_MARKER;  // a marker of another firmware: unknown
+  return CAUSE_FROM_MARKER;  // RUNNING (or another firmware's marker): a warm reset, cause unknown
 }
 
 static uint16_t tx_sequence;
@@ -144,8 +145,10 @@ static void send_status(void) {
 // Valves -------------------------------------------------------------------------
 
 static uint16_t mv_to_compare(uint16_t mv) {
-  if (mv > MAX_MV) mv = MAX_MV;
-  return (uint16_t)((uint32_t)mv * (PWM_TOP + 1) / MAX_MV);  // 10 V: above TOP, always high
+  uint32_t compare = (uint32_t)mv * (PWM_TOP + 1) / MAX_MV;
+  // Compare = TOP holds the pin high (datasheet, fast PWM); above TOP the match
+  // would never come, which the datasheet leaves undescribed.
+  return compare > PWM_TOP ? PWM_TOP : (uint16_t)compare;
 }
 
 static void set_valves(uint16_t x_mv, uint16_t y_mv) {
@@ -367,12 +370,12 @@ static void sensor_cycle(uint32_t start_us) {
 }
 
 // A hang: the watchdog interrupt comes first (WDIE and WDE both set), puts the valves
-// to neutral at once and leaves the marker; the reset follows 15 ms later. With
-// interrupts off the interrupt cannot run and the reset comes one period later still.
+// to neutral at once and leaves the marker; executing it switches the watchdog to
+// reset mode, so the reset follows one period later. With interrupts off the
+// interrupt cannot run: still pending at the next time-out, it resets the chip then.
 ISR(WDT_vect) {
   set_marker(MARKER_WATCHDOG);
   set_valves(NEUTRAL_MV, NEUTRAL_MV);
-  wdt_enable(WDTO_15MS);
   for (;;) {
   }
 }

@@ -30,8 +30,8 @@
 enum {
   FREQUENCY = 16000000,
   CYCLES_PER_BYTE = FREQUENCY / 25000, /* 250000 bit/s, 10 bits a byte */
-  MCUSR = 0x54, SRAM_START = 0x200,
-  PORF = 1, EXTRF = 2,
+  MCUSR = 0x54, WDTCSR = 0x60, SRAM_START = 0x200,
+  PORF = 1, EXTRF = 2, WDRF = 8, WDIF = 0x80, WDIE = 0x40, WDE = 0x08,
   HANG_LOOP = 0x3D000, /* unused flash, below the bootloader section */
   QUEUE = 1 << 16,
 };
@@ -44,6 +44,7 @@ typedef struct {
   uint64_t base, pre_reset; /* simulated cycles before the last reset (simavr restarts at 0) */
   unsigned resets;
   int reset_seen;
+  uint64_t wdif_since;   /* cycle the watchdog interrupt went pending, 0 if not */
   uint8_t rx[QUEUE];     /* host -> board bytes waiting for the line */
   unsigned rx_head, rx_tail, rx_dropped;
   uint64_t next_rx;
@@ -105,6 +106,7 @@ static void on_pwm_pin(avr_irq_t *irq, uint32_t value, void *param) {
 
 static void on_reset(avr_io_t *io) {
   board_t *b = io->avr->custom.data;
+  memset(b->avr->flash + HANG_LOOP, 0xFF, 4); /* the injected hang is gone: erased flash again */
   b->pre_reset = b->avr->cycle;
   b->reset_seen = 1;
   b->resets++;
@@ -131,13 +133,32 @@ static void external_reset(board_t *b) {
   b->rx_head = b->rx_tail; /* bytes still in the USB chip are lost */
 }
 
-/* A hang: the CPU stuck in a loop with interrupts off (nop; rjmp .-4). */
-static void hang(board_t *b) {
+/* The datasheet's "interrupt and system reset" mode: a watchdog interrupt still
+ * pending at the next time-out resets the chip. simavr 1.6 raises the interrupt again
+ * instead, so a hang with interrupts off would never reset: the harness does it. */
+static void watchdog_second_timeout(board_t *b) {
+  uint8_t wdtcsr = b->avr->data[WDTCSR];
+  if (!(wdtcsr & WDIF) || !(wdtcsr & WDIE) || !(wdtcsr & WDE)) {
+    b->wdif_since = 0;
+    return;
+  }
+  if (!b->wdif_since) b->wdif_since = now(b);
+  unsigned prescaler = (wdtcsr & 0x07) | ((wdtcsr & 0x20) >> 2);
+  uint64_t period = (uint64_t)(2048u << prescaler) * FREQUENCY / 128000;
+  if (now(b) - b->wdif_since < period) return;
+  b->wdif_since = 0;
+  avr_reset(b->avr);
+  after_reset(b);
+  b->avr->data[MCUSR] |= WDRF;
+}
+
+/* A hang: the CPU stuck in a loop (nop; rjmp .-4), with interrupts off or left on. */
+static void hang(board_t *b, int interrupts) {
   b->avr->flash[HANG_LOOP] = 0x00;
   b->avr->flash[HANG_LOOP + 1] = 0x00;
   b->avr->flash[HANG_LOOP + 2] = 0xFE;
   b->avr->flash[HANG_LOOP + 3] = 0xCF;
-  b->avr->sreg[S_I] = 0;
+  b->avr->sreg[S_I] = interrupts != 0;
   b->avr->pc = HANG_LOOP;
 }
 
@@ -149,6 +170,7 @@ static int run_until(board_t *b, uint64_t until) {
     int state = avr_run(b->avr);
     after_reset(b);
     touchscreen_poll(&b->touch);
+    watchdog_second_timeout(b);
     if (state == cpu_Done || state == cpu_Crashed) {
       fprintf(stderr, "pamplate_board: the CPU stopped (state %d) at pc 0x%05x\n", state, b->avr->pc);
       return -1;
@@ -226,14 +248,16 @@ static int board_command(board_t *b, char *line, int lockstep) {
     putchar('\n');
   } else if (!strcmp(word, "peek") && n == 1) {
     printf("ok %u\n", b->avr->data[(unsigned)a[0] & 0xFFFF]);
+  } else if (!strcmp(word, "cpu")) {
+    printf("ok pc=0x%05x interrupts=%d state=%d\n", b->avr->pc, b->avr->sreg[S_I], b->avr->state);
   } else if (!strcmp(word, "reset")) {
     external_reset(b);
     printf("ok\n");
   } else if (!strcmp(word, "power")) {
     power_on(b);
     printf("ok\n");
-  } else if (!strcmp(word, "hang")) {
-    hang(b);
+  } else if (!strcmp(word, "hang") && n <= 1) {
+    hang(b, n == 1 && a[0] != 0);
     printf("ok\n");
   } else if (!strcmp(word, "quit")) {
     printf("ok\n");
