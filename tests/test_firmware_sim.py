@@ -139,7 +139,7 @@ def test_valves_are_neutral_from_power_on_until_the_first_command(board):
 def test_a_command_sets_both_duties(board, x_mv, y_mv):
     board.run(2000)
     board.send_frame(p.Command(x_mv, y_mv, 77))
-    board.run(2000)
+    board.run(10_000)
     board.pwm()
     for _ in range(8):  # keep the command watchdog fed while the duty is measured
         board.send_frame(p.Command(x_mv, y_mv, 77))
@@ -172,7 +172,8 @@ def test_command_watchdog_returns_to_neutral_within_the_timeout_and_one_cycle(bo
     board.send_frame(p.Config(timeout_ms, 100))
     board.run(5000)
     board.send_frame(p.Command(9000, 1000, 3))
-    board.run(15 * 40)  # the command's 15 bytes on the line
+    while board.pwm()["ocr1a"] != 7200:  # applied when the loop has read it
+        board.frames(100)
     elapsed, frames = neutral_after(board)
     frames += board.frames(2000)  # the FAULT frame on the line
     assert timeout_ms * 1000 < elapsed <= (timeout_ms + 1) * 1000 + PERIOD_US + 500

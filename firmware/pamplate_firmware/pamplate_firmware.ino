@@ -32,7 +32,11 @@ const uint8_t WATCHDOG_PRESCALER = _BV(WDP1) | _BV(WDP0);  // 0.125 s to the int
 const uint8_t MPU_ADDRESS = 0x68;
 const uint32_t WIRE_TIMEOUT_US = 2000;   // a hung I2C bus costs at most 2 ms, then it is reset
 const uint32_t IMU_RETRY_MS = 1000;
-const uint8_t RX_BYTES_PER_CALL = 32;     // receive() work per call, so a flood cannot starve the loop
+// Receive work is bounded per call and per sensor cycle, so a flood cannot starve the
+// loop: 100 bytes a cycle is 80 % of what the line can bring (125), a COMMAND is 15.
+// Beyond that the 64-byte receive buffer overflows and the excess is lost.
+const uint8_t RX_BYTES_PER_CALL = 32;
+const uint8_t RX_BYTES_PER_CYCLE = 100;
 const uint16_t FAULT_INTERVAL_MS = 100;   // at most one FAULT frame per code this often (counters say the rest)
 const char FIRMWARE_NAME[16] = "pamplate-mega";
 const uint8_t FIRMWARE_MAJOR = 1, FIRMWARE_MINOR = 0, FIRMWARE_PATCH = 0;
@@ -87,16 +91,25 @@ static pp_status counters;  // the counter fields of the STATUS frame
 static uint32_t next_cycle_us, next_status_ms;
 static uint32_t fault_sent_ms[PP_FAULT_LOOP_OVERRUN + 1];
 static bool fault_ever_sent[PP_FAULT_LOOP_OVERRUN + 1];
-static bool hello_requested, status_requested;  // answered from loop(), one frame each at most
+static bool hello_requested, status_requested;  // answered between sensor cycles
+static bool may_answer;                          // one HELLO or STATUS a cycle at most
+static uint8_t rx_budget = RX_BYTES_PER_CYCLE;   // bytes receive() may still take this cycle
 static int32_t last_command_frame = -1;          // header sequence of the last COMMAND applied
 static uint8_t boot_cause;                       // infer_reset_cause() at boot, for every HELLO
 
-static void send(pp_frame *frame) {
+// Sends `frame`; with `wait` false only if the transmit buffer has room for all of
+// it now (returns whether it went), so that answers to the host never block the loop.
+static bool send_frame(pp_frame *frame, bool wait) {
   uint8_t wire[PP_MAX_WIRE];
-  frame->sequence = tx_sequence++;
+  frame->sequence = tx_sequence;
   size_t length = pp_encode(frame, wire);
+  if (!wait && (size_t)Serial.availableForWrite() < length) return false;
+  tx_sequence++;
   Serial.write(wire, length);
+  return true;
 }
+
+static void send(pp_frame *frame) { send_frame(frame, true); }
 
 static uint16_t fault_bit(uint8_t fault) { return 1u << (fault - 1); }
 
@@ -112,7 +125,7 @@ static void send_fault(uint8_t code, uint16_t detail) {
   send(&frame);
 }
 
-static void send_hello(void) {
+static bool send_hello(bool wait) {
   pp_frame frame;
   frame.type = PP_HELLO;
   pp_hello *h = &frame.u.hello;
@@ -125,10 +138,10 @@ static void send_hello(void) {
   h->command_timeout_ms = command_timeout_ms;
   h->touch_threshold = touch_threshold;
   memcpy(h->firmware_name, FIRMWARE_NAME, sizeof h->firmware_name);
-  send(&frame);
+  return send_frame(&frame, wait);
 }
 
-static void send_status(void) {
+static bool send_status(bool wait) {
   pp_frame frame;
   frame.type = PP_STATUS;
   frame.u.status = counters;
@@ -139,7 +152,7 @@ static void send_status(void) {
   s->touch_threshold = touch_threshold;
   s->valve_x_mv = valve_mv[0];
   s->valve_y_mv = valve_mv[1];
-  send(&frame);
+  return send_frame(&frame, wait);
 }
 
 // Valves -------------------------------------------------------------------------
@@ -214,7 +227,7 @@ static void handle(const pp_frame *frame) {
 
 static void receive(void) {
   pp_frame frame;
-  for (uint8_t budget = RX_BYTES_PER_CALL; budget > 0 && Serial.available() > 0; budget--) {
+  for (uint8_t n = 0; n < RX_BYTES_PER_CALL && rx_budget > 0 && Serial.available() > 0; n++, rx_budget--) {
     int result = pp_receive(&receiver, (uint8_t)Serial.read(), &frame);
     if (result == 1) {
       handle(&frame);
@@ -361,8 +374,10 @@ static void sensor_cycle(uint32_t start_us) {
   s->x_raw = read_axis(PIN_XP, PIN_XM, PIN_YP, PIN_YM, &s->x_time_us);
   while ((int32_t)(micros() - (start_us + X_TO_Y_US)) < 0) receive();  // Y exactly 1 ms after X
   s->y_raw = read_axis(PIN_YP, PIN_YM, PIN_XP, PIN_XM, &s->y_time_us);
+  receive();  // between the steps too, so the 64-byte receive buffer never fills
   s->pressure_raw = read_pressure();
   s->flags = s->pressure_raw >= touch_threshold ? PP_FLAG_TOUCHING : 0;
+  receive();
   if (read_imu(s)) s->flags |= PP_FLAG_IMU_VALID;
   if (timed_out) s->flags |= PP_FLAG_COMMAND_TIMEOUT;
   s->command_sequence = command_sequence;
@@ -396,29 +411,39 @@ void setup() {
   Serial.write((uint8_t)0);
   boot_cause = infer_reset_cause();
   set_marker(MARKER_RUNNING);
-  send_hello();  // first, so that the host hears any fault that follows
+  send_hello(true);  // first, so that the host hears any fault that follows
   Wire.begin();
   Wire.setClock(400000);
   Wire.setWireTimeout(WIRE_TIMEOUT_US, true);
   imu_ok = mpu_start();
   imu_retry_ms = millis();
   next_cycle_us = micros();
-  next_status_ms = millis();
+  next_status_ms = millis() + STATUS_PERIOD_MS;
   watchdog_start();  // the loop takes ~3 ms; a hang resets the board (valves neutral)
+}
+
+// HELLO and STATUS go between sensor cycles when the transmit buffer has room, one
+// of them a cycle at most, STATUS first (SENSOR + one answer = 76 bytes per 5 ms, 61 %
+// of the line), so requests can neither outrun the line nor block the loop.
+static void answer_host(void) {
+  if ((int32_t)(millis() - next_status_ms) >= 0) status_requested = true;
+  if (!may_answer) return;
+  if (status_requested) {
+    if (!send_status(false)) return;
+    status_requested = false;
+    next_status_ms = millis() + STATUS_PERIOD_MS;
+    may_answer = false;
+  } else if (hello_requested && send_hello(false)) {
+    hello_requested = false;
+    may_answer = false;
+  }
 }
 
 void loop() {
   wdt_reset();
   receive();
   command_watchdog();
-  if (hello_requested) {
-    hello_requested = false;
-    send_hello();
-  }
-  if (status_requested) {
-    status_requested = false;
-    send_status();
-  }
+  answer_host();
   uint32_t now = micros();
   if ((int32_t)(now - next_cycle_us) < 0) return;
   uint32_t late = now - next_cycle_us;
@@ -428,9 +453,7 @@ void loop() {
     next_cycle_us = now;
   }
   next_cycle_us += SENSOR_PERIOD_US;
+  rx_budget = RX_BYTES_PER_CYCLE;
   sensor_cycle(now);
-  if ((int32_t)(millis() - next_status_ms) >= 0) {
-    next_status_ms += STATUS_PERIOD_MS;
-    send_status();
-  }
+  may_answer = true;
 }

@@ -3,14 +3,23 @@
 #include "pamplate_protocol.h"
 
 #include <string.h>
+#ifdef __AVR__
+#include <util/crc16.h>
+#endif
 
 uint16_t pp_crc16(const uint8_t *data, size_t length) {
   /* CRC-16/IBM-3740: poly 0x1021, init 0xFFFF, no reflection, no final XOR. */
   uint16_t crc = 0xFFFF;
+#ifdef __AVR__
+  /* avr-libc's XMODEM step is the same polynomial, unreflected, in a few cycles a
+   * byte instead of a bit loop (with init 0xFFFF it is IBM-3740). */
+  while (length--) crc = _crc_xmodem_update(crc, *data++);
+#else
   while (length--) {
     crc ^= (uint16_t)(*data++) << 8;
     for (uint8_t bit = 0; bit < 8; bit++) crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ 0x1021) : (uint16_t)(crc << 1);
   }
+#endif
   return crc;
 }
 
