@@ -1,0 +1,58 @@
+"""The firmware behind the Mega's stock bootloader (arduino-core-avr's stk500v2), in
+simavr on simulated time: boot time, and a reset cause that survives the bootloader
+clearing MCUSR (docs/protocol.md, HELLO; docs/firmware.md)."""
+
+from __future__ import annotations
+
+import firmware_board as fb
+import pytest
+
+from pamplate_driver import protocol as p
+
+FROM_MARKER, PORF, WDRF = 0x80, 0x01, 0x08
+BOOT_US = 835_000  # the bootloader's wait for an upload, then the firmware's HELLO
+
+
+@pytest.fixture
+def board():
+    with fb.Board(fb.built(), bootloader=True) as b:
+        yield b
+
+
+def hello_after(board, limit_us: float = 3_000_000) -> tuple[float, p.Hello]:
+    start = board.time_us
+    frames = board.until(lambda seen: fb.of_type(seen, p.Hello), limit_us, 1000)
+    return board.time_us - start, fb.of_type(frames, p.Hello)[0]
+
+
+def test_power_on_hello_after_the_bootloader_with_the_cause_inferred(board):
+    elapsed, hello = hello_after(board)
+    assert BOOT_US - 5000 < elapsed < BOOT_US + 5000
+    assert hello.reset_cause == FROM_MARKER | PORF  # RAM noise: a power-on
+
+
+def test_a_port_open_reset_restarts_through_the_bootloader_as_a_warm_reset(board):
+    hello_after(board)
+    board.run(50_000)
+    board.reset()
+    elapsed, hello = hello_after(board)
+    assert BOOT_US - 5000 < elapsed < BOOT_US + 5000
+    assert hello.reset_cause == FROM_MARKER  # RAM kept, no watchdog marker: external (or unknown)
+
+
+@pytest.mark.parametrize("interrupts, cause", [(True, FROM_MARKER | WDRF), (False, FROM_MARKER)])
+def test_a_watchdog_reset_comes_back_through_the_bootloader_with_its_cause(board, interrupts, cause):
+    hello_after(board)
+    board.send_frame(p.Command(9000, 1000, 1))
+    board.run(20_000)
+    board.hang(interrupts)
+    elapsed, hello = hello_after(board)
+    # the reset at the second time-out (256 ms), the bootloader's jump to the
+    # firmware misses (EIND) and restarts it from erased flash, then its full wait
+    assert 256_000 + BOOT_US < elapsed < 256_000 + BOOT_US + 10_000
+    assert hello.reset_cause == cause
+    resets = board.resets
+    frames = board.frames(1_000_000)
+    assert board.resets == resets and len(fb.of_type(frames, p.Sensor)) >= 199  # no reset loop
+    pwm = board.pwm()
+    assert pwm["ocr1a"] == pwm["ocr1b"] == 4000
