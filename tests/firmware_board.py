@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import atexit
 import functools
+import os
 import shutil
 import subprocess
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,13 +65,17 @@ class Conversion:
 class Board:
     """One simulated board in lock-step; ``frames()`` decodes what it sent."""
 
-    def __init__(self, built: Build, bootloader: bool = False, imu: bool = True) -> None:
-        args = [str(built.harness), str(built.elf), "--lockstep"]
+    MODE = ("--lockstep",)
+
+    def __init__(self, built: Build, bootloader: bool = False, imu: bool = True, mode: tuple[str, ...] = MODE,
+                 stderr=None) -> None:
+        args = [str(built.harness), str(built.elf), *mode]
         if bootloader:
             args += ["--bootloader", str(BOOTLOADER)]
         if not imu:
             args.append("--no-imu")
-        self._process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        self._process = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr,
+                                         text=True, bufsize=1)
         self.time_us = 0.0
         self.resets = 0
         self.decoder = p.StreamDecoder()
@@ -85,6 +91,10 @@ class Board:
         if self._process.poll() is None:
             self._process.stdin.close()
             self._process.wait(timeout=10)
+
+    @property
+    def pid(self) -> int:
+        return self._process.pid
 
     def _ask(self, line: str) -> dict[str, str]:
         self._process.stdin.write(line + "\n")
@@ -174,3 +184,24 @@ def expected_counts(mv: float) -> int:
 
 def of_type(frames: list[tuple[int, p.Frame]], kind: type) -> list:
     return [frame for _, frame in frames if isinstance(frame, kind)]
+
+
+class PtyBoard(Board):
+    """The board in real time with UART0 on a pty at ``link`` (opening it resets the
+    board, as DTR does); the same commands as ``Board`` but ``run``/``frames``."""
+
+    def __init__(self, built: Build, link: Path, priority: int = 40, **kwargs) -> None:
+        super().__init__(built, mode=("--pty", str(link)), **kwargs)
+        self.link = link
+        # A board has its own CPU: below the driver's SCHED_FIFO 50, above everything
+        # else, so a loaded machine slows the host, not the simulated board.
+        os.sched_setscheduler(self.pid, os.SCHED_FIFO, os.sched_param(priority))
+        deadline = time.monotonic() + 10
+        while not link.exists():
+            if time.monotonic() > deadline or self._process.poll() is not None:
+                raise RuntimeError(f"harness: no pty at {link}")
+            time.sleep(0.01)
+
+    def unplug_usb(self, seconds: float) -> None:
+        """The cable pulled: the port disappears and the board loses power for ``seconds``."""
+        self._ask(f"unplug-usb {seconds}")

@@ -188,6 +188,7 @@ class EmulatedArduino:
         self._last_command_us = 0
         self._timed_out = True  # neutral from power-on, no command yet
         self._command_sequence = 0
+        self._last_command_frame: int | None = None  # header sequence of the last COMMAND applied
         self._counters = dict(rx_frames=0, command_timeouts=0, loop_overruns=0)
         self._fault_flags = 0
         self._next_status_us = 0
@@ -227,9 +228,12 @@ class EmulatedArduino:
 
     def _receive(self, data: bytes) -> None:
         errors_before = (self.decoder.counters.crc, self.decoder.counters.errors)
-        for _, frame in self.decoder.feed(data):
+        for sequence, frame in self.decoder.feed(data):
             self._counters["rx_frames"] += 1
             if isinstance(frame, p.Command):
+                if sequence == self._last_command_frame:
+                    continue  # as the firmware: a replayed frame must not feed the command watchdog
+                self._last_command_frame = sequence
                 self._valve_mv = [min(frame.valve_x_mv, 10000), min(frame.valve_y_mv, 10000)]
                 self._command_sequence = frame.command_sequence
                 self._last_command_us = self._micros()
@@ -238,6 +242,7 @@ class EmulatedArduino:
                 self.received.append(ReceivedCommand(time.monotonic(), *(v / 1000 for v in self._valve_mv),
                                                      frame.command_sequence))
             elif isinstance(frame, p.Config):
+                self._last_command_frame = None  # a (re)connected host counts from 0 again
                 self._command_timeout_ms = min(max(frame.command_timeout_ms, 20), 1000)
                 self._touch_threshold = min(max(frame.touch_threshold, 1), 1023)
                 self._send(self._status(self._micros()))

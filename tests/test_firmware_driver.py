@@ -1,0 +1,93 @@
+"""The driver node, started like ``ros2 run``, against the firmware's binary in simavr
+on a pty (real time): it connects, publishes touchscreen, imu and /diagnostics,
+its commands reach the PWM pins, and a board reset and a pulled cable are recovered."""
+
+from __future__ import annotations
+
+import firmware_board as fb
+import pytest
+from ros_processes import next_domain, stop, wait_for
+from test_driver_pty import Probe, start_driver
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("firmware_driver")
+    with open(tmp / "board.log", "w") as board_log:
+        board = fb.PtyBoard(fb.built(), tmp / "ttyMEGA", stderr=board_log)
+    board.touch(0.75, 0.25, 400)
+    board.mpu((0, 0, 16384), (0, 0, 0))
+    domain = next_domain()
+    probe = Probe(domain)
+    log = tmp / "driver.log"
+    driver = start_driver(board.link, domain, log)
+    try:
+        assert wait_for(lambda: len(probe.touch) > 20, timeout=60, spin=probe.spin_for), log.read_text()
+        yield board, probe, log
+    finally:
+        code = stop(driver)
+        probe.close()
+        board.close()
+    assert code == 0, log.read_text()
+
+
+def diagnostics_after(probe, seconds=1.2):
+    probe.diagnostics.clear()
+    probe.spin_for(seconds)
+    return probe.last_diagnostics()
+
+
+def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
+    board, probe, log = rig
+    probe.touch.clear()
+    probe.imu.clear()
+    probe.spin_for(2.0)
+    assert 150 <= len(probe.touch) / 2.0 <= 210, log.read_text()  # real time on a shared machine
+    assert 150 <= len(probe.imu) / 2.0 <= 210
+    touch = [m for _, m in probe.touch]
+    assert all(m.touching for m in touch)
+    assert touch[-1].x > 0.05 and touch[-1].y < -0.03  # xf 0.75, yf 0.25: +x, -y on the plate
+    assert sum(m.linear_acceleration.z for _, m in probe.imu) / len(probe.imu) == pytest.approx(9.80665, abs=0.01)
+    _, before = diagnostics_after(probe)
+    _, values = diagnostics_after(probe, 2.2)
+    assert values["firmware"] == "pamplate-mega 1.0.0" and values["protocol version"] == "1"
+    for counter in ("crc errors", "framing errors", "dropped frames"):  # the port open may cut a frame; later none
+        assert values[counter] == before[counter]
+    board.touch(0.25, 0.75, 400)
+    probe.touch.clear()
+    probe.spin_for(0.2)
+    assert probe.touch[-1][1].x < -0.05 and probe.touch[-1][1].y > 0.03
+
+
+def test_commands_reach_the_valve_pwm(rig):
+    board, probe, log = rig
+    probe.command_for(0.3, 7.0, 2.5)
+    board.pwm()
+    probe.command_for(0.3, 7.0, 2.5)
+    pwm = board.pwm()
+    assert (pwm["ocr1a"], pwm["ocr1b"]) == (5600, 2000)
+    # measured over 0.3 s of a loaded host, whose own 50 ms watchdog may cut in
+    assert pwm["duty_a"] == pytest.approx(0.7, abs=0.02) and pwm["duty_b"] == pytest.approx(0.25, abs=0.02)
+    probe.spin_for(0.3)  # no commands: host neutral after 50 ms, the firmware's own after 100 ms
+    assert board.pwm()["ocr1a"] == 4000
+
+
+def test_a_board_reset_and_a_pulled_cable_are_recovered(rig):
+    board, probe, log = rig
+    _, before = diagnostics_after(probe)
+    board.reset()
+    probe.spin_for(0.5)
+    probe.touch.clear()
+    assert wait_for(lambda: len(probe.touch) > 20, timeout=10, spin=probe.spin_for), log.read_text()
+    _, values = diagnostics_after(probe)
+    assert int(values["device resets"]) == int(before["device resets"]) + 1
+    board.unplug_usb(1.0)
+    probe.spin_for(0.2)
+    probe.touch.clear()
+    probe.spin_for(0.5)
+    assert not probe.touch
+    assert wait_for(lambda: len(probe.touch) > 20, timeout=15, spin=probe.spin_for), log.read_text()
+    _, values = diagnostics_after(probe)
+    assert int(values["reconnects"]) > int(before["reconnects"])
+    probe.command_for(0.3, 6.0, 6.0)
+    assert board.pwm()["ocr1a"] == 4800
