@@ -19,7 +19,7 @@ command -v cc >/dev/null || missing+=(gcc)
 command -v pkg-config >/dev/null || missing+=(pkg-config)
 command -v simavr >/dev/null || missing+=(simavr)
 [[ -f /usr/include/simavr/sim_avr.h ]] || missing+=(libsimavr-dev)
-ldconfig -p 2>/dev/null | grep -q libsimavrparts.so.1 || missing+=(libsimavrparts1)
+compgen -G "/usr/lib/*/libsimavrparts.so.1" >/dev/null || missing+=(libsimavrparts1)
 [[ -f /usr/include/libelf.h ]] || missing+=(libelf-dev)
 ((${#missing[@]})) || exit 0
 

@@ -9,6 +9,7 @@ resistive touchscreen, the MPU6050 and the valve PWM pins are parts of the harne
 from __future__ import annotations
 
 import atexit
+import contextlib
 import functools
 import os
 import shutil
@@ -194,8 +195,10 @@ class PtyBoard(Board):
         super().__init__(built, mode=("--pty", str(link)), **kwargs)
         self.link = link
         # A board has its own CPU: below the driver's SCHED_FIFO 50, above everything
-        # else, so a loaded machine slows the host, not the simulated board.
-        os.sched_setscheduler(self.pid, os.SCHED_FIFO, os.sched_param(priority))
+        # else, so a loaded machine slows the host, not the simulated board (when the
+        # user may: root or an rtprio limit, as for the driver, docs/control.md).
+        with contextlib.suppress(PermissionError):
+            os.sched_setscheduler(self.pid, os.SCHED_FIFO, os.sched_param(priority))
         deadline = time.monotonic() + 10
         while not link.exists():
             if time.monotonic() > deadline or self._process.poll() is not None:
