@@ -21,7 +21,7 @@ const uint8_t PIN_VALVE_X = 11, PIN_VALVE_Y = 12;
 
 const uint32_t BAUD = 250000;            // exact at 16 MHz with U2X (UBRR = 7)
 const uint16_t SENSOR_PERIOD_US = 5000;  // 200 Hz
-const uint16_t X_TO_Y_US = 1000;         // Y is read 1 ms after X
+const uint16_t X_TO_Y_US = 1000;         // Y's reading starts 1 ms after the cycle's (its stamp: 0.91-1.0 ms after X's)
 const uint16_t SETTLE_US = 100;          // screen RC settling after switching the drive
 const uint8_t MEDIAN_SAMPLES = 5;
 const uint16_t PWM_TOP = 7999;           // 16 MHz / 8000 = 2 kHz, 8000 steps (1.25 mV at the valve)
@@ -372,9 +372,9 @@ static void sensor_cycle(uint32_t start_us) {
   pp_sensor *s = &frame.u.sensor;
   memset(s, 0, sizeof *s);
   s->x_raw = read_axis(PIN_XP, PIN_XM, PIN_YP, PIN_YM, &s->x_time_us);
-  while ((int32_t)(micros() - (start_us + X_TO_Y_US)) < 0) receive();  // Y exactly 1 ms after X
+  while ((int32_t)(micros() - (start_us + X_TO_Y_US)) < 0) receive();  // Y starts 1 ms after the cycle
   s->y_raw = read_axis(PIN_YP, PIN_YM, PIN_XP, PIN_XM, &s->y_time_us);
-  receive();  // between the steps too, so the 64-byte receive buffer never fills
+  receive();  // between the steps too: commands wait less, the 64-byte buffer holds more of a burst
   s->pressure_raw = read_pressure();
   s->flags = s->pressure_raw >= touch_threshold ? PP_FLAG_TOUCHING : 0;
   receive();
