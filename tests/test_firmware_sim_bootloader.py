@@ -56,3 +56,20 @@ def test_a_watchdog_reset_comes_back_through_the_bootloader_with_its_cause(board
     assert board.resets == resets and len(fb.of_type(frames, p.Sensor)) >= 199  # no reset loop
     pwm = board.pwm()
     assert pwm["ocr1a"] == pwm["ocr1b"] == 4000
+
+
+def test_host_bytes_during_the_bootloader_s_wait_hold_the_firmware_off(board):
+    # Any byte in the wait makes stk500v2 expect an upload: a host that keeps writing
+    # (commands at 200 Hz after a reset it missed) keeps the board in the bootloader,
+    # valve pins floating. The driver writes nothing before HELLO and reopens the port
+    # (a fresh reset) after serial.silence_timeout (docs/driver.md).
+    hello_after(board)
+    board.hang(True)
+    frames = []
+    for sequence in range(600):  # 3 s of commands at 200 Hz
+        board.send_frame(p.Command(6000, 5000, sequence))
+        frames += board.frames(5000)
+    assert not fb.of_type(frames, p.Hello) and int(board.pwm()["ddrb"]) & 0x60 == 0  # PB5, PB6: inputs
+    board.reset()  # the driver's reopen, then silence until HELLO
+    elapsed, hello = hello_after(board)
+    assert elapsed < BOOT_US + 5000
