@@ -21,29 +21,59 @@ const uint8_t PIN_VALVE_X = 11, PIN_VALVE_Y = 12;
 
 const uint32_t BAUD = 250000;            // exact at 16 MHz with U2X (UBRR = 7)
 const uint16_t SENSOR_PERIOD_US = 5000;  // 200 Hz
-const uint16_t X_TO_Y_US = 1000;         // Y is read 1 ms after X
+const uint16_t X_TO_Y_US = 1000;         // Y's reading starts 1 ms after the cycle's (its stamp: 0.91-1.0 ms after X's)
 const uint16_t SETTLE_US = 100;          // screen RC settling after switching the drive
 const uint8_t MEDIAN_SAMPLES = 5;
 const uint16_t PWM_TOP = 7999;           // 16 MHz / 8000 = 2 kHz, 8000 steps (1.25 mV at the valve)
 const uint16_t NEUTRAL_MV = 5000;
 const uint16_t MAX_MV = 10000;
 const uint32_t STATUS_PERIOD_MS = 100;
+const uint8_t WATCHDOG_PRESCALER = _BV(WDP1) | _BV(WDP0);  // 0.125 s to the interrupt, as much again to the reset
 const uint8_t MPU_ADDRESS = 0x68;
 const uint32_t WIRE_TIMEOUT_US = 2000;   // a hung I2C bus costs at most 2 ms, then it is reset
 const uint32_t IMU_RETRY_MS = 1000;
+// Receive work is bounded per call and per sensor cycle, so a flood cannot starve the
+// loop: 100 bytes a cycle is 80 % of what the line can bring (125), a COMMAND is 15.
+// Beyond that the 64-byte receive buffer overflows and the excess is lost.
+const uint8_t RX_BYTES_PER_CALL = 32;
+const uint8_t RX_BYTES_PER_CYCLE = 100;
+const uint16_t FAULT_INTERVAL_MS = 100;   // at most one FAULT frame per code this often (counters say the rest)
 const char FIRMWARE_NAME[16] = "pamplate-mega";
 const uint8_t FIRMWARE_MAJOR = 1, FIRMWARE_MINOR = 0, FIRMWARE_PATCH = 0;
 
 // The reset cause, saved before anything clears it. After a watchdog reset the
-// ATmega2560 keeps the watchdog running at its shortest timeout; the Mega's
-// bootloader does not stop it, so it is switched off here, in .init3, before the C
-// runtime start-up (and long before setup()), or the board would reset forever.
+// ATmega2560 keeps the watchdog running at its shortest timeout, so it is switched
+// off here, in .init3, before the C runtime start-up (and long before setup()), or a
+// bootloader-less board would reset forever.
+//
+// The Mega's stock bootloader (stk500v2) reads and clears MCUSR itself, so behind it
+// MCUSR is always 0. Then the cause comes from a marker in .noinit RAM, which a reset
+// keeps and power-on fills with noise: RUNNING from setup() on, WATCHDOG written by
+// the watchdog interrupt just before the watchdog resets the board (docs/protocol.md,
+// HELLO). The marker is two words, the second the complement of the first. RUNNING
+// left over means a reset that kept RAM: external (DTR, the reset button) or a
+// watchdog reset whose interrupt could not run; the firmware cannot tell which.
+const uint8_t CAUSE_FROM_MARKER = 0x80;  // reset_cause bit: MCUSR read 0, cause inferred from RAM
+const uint16_t MARKER_RUNNING = 0x52A1, MARKER_WATCHDOG = 0x57D0;
 uint8_t reset_cause __attribute__((section(".noinit")));
+uint16_t reset_marker[2] __attribute__((section(".noinit")));
 void early_watchdog_off(void) __attribute__((naked, used, section(".init3")));
 void early_watchdog_off(void) {
   reset_cause = MCUSR;
   MCUSR = 0;
   wdt_disable();
+}
+
+static void set_marker(uint16_t marker) {
+  reset_marker[0] = marker;
+  reset_marker[1] = (uint16_t)~marker;
+}
+
+static uint8_t infer_reset_cause(void) {
+  if (reset_cause != 0) return reset_cause;  // no bootloader in front: MCUSR is the truth
+  if (reset_marker[1] != (uint16_t)~reset_marker[0]) return CAUSE_FROM_MARKER | _BV(PORF);  // RAM noise
+  if (reset_marker[0] == MARKER_WATCHDOG) return CAUSE_FROM_MARKER | _BV(WDRF);
+  return CAUSE_FROM_MARKER;  // RUNNING (or another firmware's marker): a warm reset, cause unknown
 }
 
 static uint16_t tx_sequence;
@@ -59,17 +89,35 @@ static uint32_t imu_retry_ms;
 static uint16_t fault_flags;
 static pp_status counters;  // the counter fields of the STATUS frame
 static uint32_t next_cycle_us, next_status_ms;
+static uint32_t fault_sent_ms[PP_FAULT_LOOP_OVERRUN + 1];
+static bool fault_ever_sent[PP_FAULT_LOOP_OVERRUN + 1];
+static bool hello_requested, status_requested;  // answered between sensor cycles
+static bool may_answer;                          // one HELLO or STATUS a cycle at most
+static uint8_t rx_budget = RX_BYTES_PER_CYCLE;   // bytes receive() may still take this cycle
+static int32_t last_command_frame = -1;          // header sequence of the last COMMAND applied
+static uint8_t boot_cause;                       // infer_reset_cause() at boot, for every HELLO
 
-static void send(pp_frame *frame) {
+// Sends `frame`; with `wait` false only if the transmit buffer has room for all of
+// it now (returns whether it went), so that answers to the host never block the loop.
+static bool send_frame(pp_frame *frame, bool wait) {
   uint8_t wire[PP_MAX_WIRE];
-  frame->sequence = tx_sequence++;
+  frame->sequence = tx_sequence;
   size_t length = pp_encode(frame, wire);
+  if (!wait && (size_t)Serial.availableForWrite() < length) return false;
+  tx_sequence++;
   Serial.write(wire, length);
+  return true;
 }
+
+static void send(pp_frame *frame) { send_frame(frame, true); }
 
 static uint16_t fault_bit(uint8_t fault) { return 1u << (fault - 1); }
 
 static void send_fault(uint8_t code, uint16_t detail) {
+  uint32_t now = millis();
+  if (fault_ever_sent[code] && now - fault_sent_ms[code] < FAULT_INTERVAL_MS) return;
+  fault_ever_sent[code] = true;
+  fault_sent_ms[code] = now;
   pp_frame frame;
   frame.type = PP_FAULT;
   frame.u.fault.code = code;
@@ -77,7 +125,7 @@ static void send_fault(uint8_t code, uint16_t detail) {
   send(&frame);
 }
 
-static void send_hello(void) {
+static bool send_hello(bool wait) {
   pp_frame frame;
   frame.type = PP_HELLO;
   pp_hello *h = &frame.u.hello;
@@ -85,15 +133,15 @@ static void send_hello(void) {
   h->firmware_major = FIRMWARE_MAJOR;
   h->firmware_minor = FIRMWARE_MINOR;
   h->firmware_patch = FIRMWARE_PATCH;
-  h->reset_cause = reset_cause;
+  h->reset_cause = boot_cause;
   h->sensor_period_us = SENSOR_PERIOD_US;
   h->command_timeout_ms = command_timeout_ms;
   h->touch_threshold = touch_threshold;
   memcpy(h->firmware_name, FIRMWARE_NAME, sizeof h->firmware_name);
-  send(&frame);
+  return send_frame(&frame, wait);
 }
 
-static void send_status(void) {
+static bool send_status(bool wait) {
   pp_frame frame;
   frame.type = PP_STATUS;
   frame.u.status = counters;
@@ -104,14 +152,16 @@ static void send_status(void) {
   s->touch_threshold = touch_threshold;
   s->valve_x_mv = valve_mv[0];
   s->valve_y_mv = valve_mv[1];
-  send(&frame);
+  return send_frame(&frame, wait);
 }
 
 // Valves -------------------------------------------------------------------------
 
 static uint16_t mv_to_compare(uint16_t mv) {
-  if (mv > MAX_MV) mv = MAX_MV;
-  return (uint16_t)((uint32_t)mv * (PWM_TOP + 1) / MAX_MV);  // 10 V: above TOP, always high
+  uint32_t compare = (uint32_t)mv * (PWM_TOP + 1) / MAX_MV;
+  // Compare = TOP holds the pin high (datasheet, fast PWM); above TOP the match
+  // would never come, which the datasheet leaves undescribed.
+  return compare > PWM_TOP ? PWM_TOP : (uint16_t)compare;
 }
 
 static void set_valves(uint16_t x_mv, uint16_t y_mv) {
@@ -151,6 +201,10 @@ static void handle(const pp_frame *frame) {
   counters.rx_frames++;
   switch (frame->type) {
     case PP_COMMAND:
+      // The same frame twice (a host or link replaying it) must not hold the valves
+      // past the command watchdog: apply each frame once.
+      if ((int32_t)frame->sequence == last_command_frame) break;
+      last_command_frame = frame->sequence;
       set_valves(frame->u.command.valve_x_mv, frame->u.command.valve_y_mv);
       command_sequence = frame->u.command.command_sequence;
       last_command_ms = millis();
@@ -160,10 +214,11 @@ static void handle(const pp_frame *frame) {
     case PP_CONFIG:
       command_timeout_ms = constrain(frame->u.config.command_timeout_ms, 20, 1000);
       touch_threshold = constrain(frame->u.config.touch_threshold, 1, 1023);
-      send_status();
+      last_command_frame = -1;  // a (re)connected host counts its frames from 0 again
+      status_requested = true;
       break;
     case PP_HELLO_REQUEST:
-      send_hello();
+      hello_requested = true;
       break;
     default:
       break;  // a device frame echoed back: ignore
@@ -172,7 +227,7 @@ static void handle(const pp_frame *frame) {
 
 static void receive(void) {
   pp_frame frame;
-  while (Serial.available() > 0) {
+  for (uint8_t n = 0; n < RX_BYTES_PER_CALL && rx_budget > 0 && Serial.available() > 0; n++, rx_budget--) {
     int result = pp_receive(&receiver, (uint8_t)Serial.read(), &frame);
     if (result == 1) {
       handle(&frame);
@@ -317,34 +372,78 @@ static void sensor_cycle(uint32_t start_us) {
   pp_sensor *s = &frame.u.sensor;
   memset(s, 0, sizeof *s);
   s->x_raw = read_axis(PIN_XP, PIN_XM, PIN_YP, PIN_YM, &s->x_time_us);
-  while ((int32_t)(micros() - (start_us + X_TO_Y_US)) < 0) receive();  // Y exactly 1 ms after X
+  while ((int32_t)(micros() - (start_us + X_TO_Y_US)) < 0) receive();  // Y starts 1 ms after the cycle
   s->y_raw = read_axis(PIN_YP, PIN_YM, PIN_XP, PIN_XM, &s->y_time_us);
+  receive();  // between the steps too: commands wait less, the 64-byte buffer holds more of a burst
   s->pressure_raw = read_pressure();
   s->flags = s->pressure_raw >= touch_threshold ? PP_FLAG_TOUCHING : 0;
+  receive();
   if (read_imu(s)) s->flags |= PP_FLAG_IMU_VALID;
   if (timed_out) s->flags |= PP_FLAG_COMMAND_TIMEOUT;
   s->command_sequence = command_sequence;
   send(&frame);
 }
 
+// A hang: the watchdog interrupt comes first (WDIE and WDE both set), puts the valves
+// to neutral at once and leaves the marker; executing it switches the watchdog to
+// reset mode, so the reset follows one period later. With interrupts off the
+// interrupt cannot run: still pending at the next time-out, it resets the chip then.
+ISR(WDT_vect) {
+  set_marker(MARKER_WATCHDOG);
+  set_valves(NEUTRAL_MV, NEUTRAL_MV);
+  for (;;) {
+  }
+}
+
+static void watchdog_start(void) {
+  cli();
+  wdt_reset();
+  WDTCSR = _BV(WDCE) | _BV(WDE);
+  WDTCSR = _BV(WDIE) | _BV(WDE) | WATCHDOG_PRESCALER;
+  sei();
+}
+
 void setup() {
   valves_start_neutral();
   Serial.begin(BAUD);
-  send_hello();  // first, so that the host hears any fault that follows
+  // A delimiter first: whatever half frame the host holds from before the reset ends
+  // here, and HELLO arrives whole.
+  Serial.write((uint8_t)0);
+  boot_cause = infer_reset_cause();
+  set_marker(MARKER_RUNNING);
+  send_hello(true);  // first, so that the host hears any fault that follows
   Wire.begin();
   Wire.setClock(400000);
   Wire.setWireTimeout(WIRE_TIMEOUT_US, true);
   imu_ok = mpu_start();
   imu_retry_ms = millis();
   next_cycle_us = micros();
-  next_status_ms = millis();
-  wdt_enable(WDTO_250MS);  // the loop takes ~3 ms; a hang resets the board (valves neutral)
+  next_status_ms = millis() + STATUS_PERIOD_MS;
+  watchdog_start();  // the loop takes ~3 ms; a hang resets the board (valves neutral)
+}
+
+// HELLO and STATUS go between sensor cycles when the transmit buffer has room, one
+// of them a cycle at most, STATUS first (SENSOR + one answer = 76 bytes per 5 ms, 61 %
+// of the line), so requests can neither outrun the line nor block the loop.
+static void answer_host(void) {
+  if ((int32_t)(millis() - next_status_ms) >= 0) status_requested = true;
+  if (!may_answer) return;
+  if (status_requested) {
+    if (!send_status(false)) return;
+    status_requested = false;
+    next_status_ms = millis() + STATUS_PERIOD_MS;
+    may_answer = false;
+  } else if (hello_requested && send_hello(false)) {
+    hello_requested = false;
+    may_answer = false;
+  }
 }
 
 void loop() {
   wdt_reset();
   receive();
   command_watchdog();
+  answer_host();
   uint32_t now = micros();
   if ((int32_t)(now - next_cycle_us) < 0) return;
   uint32_t late = now - next_cycle_us;
@@ -354,9 +453,7 @@ void loop() {
     next_cycle_us = now;
   }
   next_cycle_us += SENSOR_PERIOD_US;
+  rx_budget = RX_BYTES_PER_CYCLE;
   sensor_cycle(now);
-  if ((int32_t)(millis() - next_status_ms) >= 0) {
-    next_status_ms += STATUS_PERIOD_MS;
-    send_status();
-  }
+  may_answer = true;
 }
