@@ -9,6 +9,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        # The workspace's config/ is the one source of the profile.
+        ("share/" + package_name + "/config", ["../../config/fastdds_loopback.xml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -15,7 +15,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from pamplate_runtime import dds
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.parameters import installed_config
 
 #: The real-time parameters of the nodes on the control path (simulator, driver, controller).
 REALTIME_PRIORITY, CPU_WAKEUP_LATENCY = NODE_PARAMETERS
@@ -34,11 +36,15 @@ def init_with_python_signals(args=None) -> None:
     an exception raised inside rclpy's C++ ``take`` comes out as a RuntimeError; either
     way Ctrl-C exited 1 without the node's clean-up. Here a signal only sets a flag:
     the spin loop ends between two callbacks, the context still valid, so ``main`` can
-    publish its safe state and exit 0.
+    publish its safe state and exit 0. The participant is kept off DDS shared memory
+    (:mod:`pamplate_runtime.dds`: a tool joining the graph stalled every publisher).
     """
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, lambda *_: _stop.set())
+    changes, transports = dds.udp_only(os.environ, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
+    os.environ.update(changes)  # read by rmw_fastrtps when rclpy.init creates the participant
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.logging.get_logger("pamplate_runtime").info(transports)
 
 
 def stop_requested() -> bool:

@@ -17,6 +17,7 @@ import numpy as np
 import pamplate_topics as topics
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_runtime.blocking import BlockedTime
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, ros_parameters
 from rclpy.node import Node
@@ -76,6 +77,7 @@ class SimulatorNode(Node):
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
+        self._publish_blocked = BlockedTime()  # a DDS lock held elsewhere stalls every sample
         if not self.runs_flat_out:
             self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
@@ -125,10 +127,12 @@ class SimulatorNode(Node):
         if t < self.rig.time:
             return
         for sample in self.rig.advance_to(t) if integrate else self.rig.samples_until(t):
+            self._publish_blocked.start()
             if isinstance(sample, TouchSample):
                 self._publish_touch(sample)
             else:
                 self._publish_imu(sample)
+            self._publish_blocked.stop()
         if self.clock_pub is not None:
             self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(t)))
         if self.rig.time >= self._next_diagnostics:
@@ -195,6 +199,9 @@ class SimulatorNode(Node):
             "commands_accepted": str(rig.commands_accepted),
             "commands_rejected_non_finite": str(rig.commands_rejected),
             "ball_on_plate": str(rig.ball_on_plate).lower(),
+            # Not runnable inside a sample's publish (a lock or sleep, not CPU load): 0 when DDS never stalls it.
+            "publish_blocked_max [ms]": f"{self._publish_blocked.take_window() * 1e3:.3f}",
+            "publish_blocked_max_since_start [ms]": f"{self._publish_blocked.longest_ever * 1e3:.3f}",
         }
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
