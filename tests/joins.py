@@ -78,9 +78,9 @@ def _monitor(run: JoinRun, domain: int, env: dict[str, str]):
 
     changes, _ = dds.udp_only(env, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
     context = rclpy.Context()
-    with _environment({**env, **changes}):
+    with _environment({**env, **changes}):  # read when the first node creates the participant
         rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node("join_monitor", context=context)
+        node = rclpy.create_node("join_monitor", context=context)
     now = time.monotonic
     node.create_subscription(
         topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, lambda _: run.touch_arrivals.append(now()), topics.SENSOR
