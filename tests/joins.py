@@ -73,13 +73,15 @@ def _monitor(run: JoinRun, domain: int, env: dict[str, str]):
     import pamplate_topics as topics
     import rclpy
     from pamplate_runtime.parameters import installed_config
+    from rclpy.signals import SignalHandlerOptions
 
     from pamplate_runtime import dds
 
     changes, _ = dds.udp_only(env, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
     context = rclpy.Context()
     with _environment({**env, **changes}):  # read when the first node creates the participant
-        rclpy.init(context=context, domain_id=domain)
+        # No rclpy signal handlers: Ctrl-C must end the run (and stop the nodes), not only the monitor.
+        rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("join_monitor", context=context)
     now = time.monotonic
     node.create_subscription(

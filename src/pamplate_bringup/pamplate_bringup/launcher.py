@@ -27,7 +27,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from pamplate_bringup import experiment_config, graph
+from pamplate_bringup import cores, experiment_config, graph
 from pamplate_bringup.experiment_config import runs_dir
 from pamplate_bringup.experiment_data import START_EVENT, STOP_EVENT
 from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
@@ -259,6 +259,9 @@ def main(argv=None) -> int:
     except (ScenarioError, ValueError, PackageNotFoundError, OSError) as error:
         print(f"launch: {error}", file=sys.stderr)
         return 2
+    too_few = cores.core_warning(cores.running_rigs() + 1, len(os.sched_getaffinity(0)))
+    if too_few:
+        print(f"launch: warning: {too_few}", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="pamplate-launch-") as scratch:
         overrides_dir = run_dir / "parameters" if run_dir else Path(scratch)
         return run(args, argv, nodes, config_dir, overrides_dir, scenario, run_dir)
