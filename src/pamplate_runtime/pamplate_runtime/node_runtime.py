@@ -17,6 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from pamplate_runtime import dds
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.cpu_budget import CpuBudget
 from pamplate_runtime.parameters import installed_config
 
 #: The real-time parameters of the nodes on the control path (simulator, driver, controller).
@@ -98,6 +99,17 @@ def use_realtime_priority(node, priority: int) -> None:
     node.get_logger().info(f"real-time scheduling: SCHED_FIFO priority {priority}")
 
 
+def give_up_realtime_priority(node, share: float, seconds: float) -> None:
+    """Every thread back to normal scheduling: the loop overran (:mod:`pamplate_runtime.cpu_budget`)."""
+    for thread in os.listdir("/proc/self/task"):
+        with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+            os.sched_setscheduler(int(thread), os.SCHED_OTHER, os.sched_param(0))
+    node.get_logger().error(
+        f"{REALTIME_PRIORITY} given up: the node used {share:.0%} of a core for {seconds:g} s "
+        "(its loop cannot keep up; at real-time priority it would starve the machine): normal scheduling"
+    )
+
+
 @contextlib.contextmanager
 def cpu_wakeup_latency(node, limit: float):
     """Hold a PM QoS request for at most ``limit`` [s] of CPU wake-up latency while the block
@@ -141,10 +153,12 @@ def spin(node, step=None) -> None:
     rebuilds its wait set in Python on every wake-up, and with it the simulator (1 kHz
     poll) used 63 % of a core instead of 33 %. The wait is bounded (0.1 s) so
     that a signal is seen even when nothing wakes the executor, e.g. on simulated time
-    once ``/clock`` has stopped.
+    once ``/clock`` has stopped. A real-time process that stays busier than its CPU
+    budget gives its priority up, so that an overrunning loop cannot wedge the machine.
     """
     executor = EventsExecutor()
     executor.add_node(node)
+    budget = CpuBudget() if os.sched_getscheduler(0) == os.SCHED_FIFO else None
     try:
         while rclpy.ok() and not _stop.is_set():
             if step is None:
@@ -152,6 +166,9 @@ def spin(node, step=None) -> None:
             else:
                 step()
                 executor.spin_once(timeout_sec=0.0)
+            if budget is not None and (share := budget.overrun()) is not None:
+                give_up_realtime_priority(node, share, budget.window * budget.windows)
+                budget = None
     finally:
         executor.remove_node(node)
 

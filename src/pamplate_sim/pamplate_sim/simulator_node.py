@@ -32,6 +32,10 @@ from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
 
 #: Wall period of the real-time timer [s]: bounds the delay from a sample's instant to its message.
 POLL_PERIOD = 1e-3
+#: [s] of simulated time one callback may catch up. A simulator slower than real time
+#: (a starved CPU, a tiny integration_step) otherwise takes ever longer callbacks that
+#: never return to the spin loop: no signal handled, no CPU budget checked.
+MAX_CATCH_UP = 0.05
 
 
 class SimulatorNode(Node):
@@ -74,6 +78,7 @@ class SimulatorNode(Node):
         self._wall_start = time.monotonic()
         self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: simulated t = 0 now
         self._paused_since = self._wall_start if self.config.paused else None
+        self._slipped = 0.0  # [s] of simulated time dropped because the simulator fell behind real time
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
@@ -90,16 +95,28 @@ class SimulatorNode(Node):
 
     def _wall_target(self) -> float:
         now = time.monotonic() if self._paused_since is None else self._paused_since
-        return (now - self._wall_start) * self.config.real_time_factor
+        target = (now - self._wall_start) * self.config.real_time_factor
+        behind = target - self.rig.time - MAX_CATCH_UP
+        if behind > 0 and self._paused_since is None:  # real time slips instead, as in a pause
+            self._stand_still(behind / self.config.real_time_factor)
+            self._slipped += behind
+            target -= behind
+            self.get_logger().warning(
+                f"slower than real time: {self._slipped:.3f} s of simulated time dropped so far",
+                throttle_duration_sec=1.0,
+            )
+        return target
+
+    def _stand_still(self, seconds: float) -> None:
+        """Simulated time goes on from where it stopped; real-time stamps stay wall time."""
+        self._wall_start += seconds
+        self._stamp_origin_ns += round(seconds * 1e9)
 
     def _set_paused(self, paused: bool) -> None:
         if paused and self._paused_since is None:
             self._paused_since = time.monotonic()
         elif not paused and self._paused_since is not None:
-            # Simulated time goes on from where it stopped; real-time stamps stay wall time.
-            stood_still = time.monotonic() - self._paused_since
-            self._wall_start += stood_still
-            self._stamp_origin_ns += round(stood_still * 1e9)
+            self._stand_still(time.monotonic() - self._paused_since)
             self._paused_since = None
         self.get_logger().info("paused" if paused else f"running from t = {self.rig.time:.3f} s")
 
@@ -202,6 +219,7 @@ class SimulatorNode(Node):
             # Not runnable inside a sample's publish (a lock or sleep, not CPU load): 0 when DDS never stalls it.
             "publish_blocked_max [ms]": f"{self._publish_blocked.take_window() * 1e3:.3f}",
             "publish_blocked_max_since_start [ms]": f"{self._publish_blocked.longest_ever * 1e3:.3f}",
+            "behind_real_time_dropped [s]": f"{self._slipped:.3f}",
         }
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
