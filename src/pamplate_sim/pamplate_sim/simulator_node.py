@@ -4,6 +4,7 @@ Wiring only; the rig (plant, sensors, command hold) is :mod:`pamplate_sim.rig`.
 Real time (``real_time_factor: 1.0``): a 1 ms wall timer publishes the samples that
 fell due (so at most ~1 ms after their instant), stamped with wall time; the plant is
 integrated only from event to event (samples, command arrivals), one RK4 step each.
+A callback catches up at most ``MAX_CATCH_UP``: slower than real time, real time slips.
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
 as possible: ``main`` alternates one step to the next sample instant (publishing
 ``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
