@@ -15,8 +15,10 @@ from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
+from pamplate_runtime import dds
 from pamplate_runtime.config import NODE_PARAMETERS, Range
-from pamplate_runtime.parameters import check_given_parameters, declare
+from pamplate_runtime.cpu_budget import CpuBudget
+from pamplate_runtime.parameters import check_given_parameters, declare, installed_config
 from pamplate_runtime.params_files import params_file_paths, read_params_file
 
 #: The real-time parameters of the nodes on the control path (simulator, driver, controller).
@@ -38,11 +40,15 @@ def init_with_python_signals(args=None) -> None:
     an exception raised inside rclpy's C++ ``take`` comes out as a RuntimeError; either
     way Ctrl-C exited 1 without the node's clean-up. Here a signal only sets a flag:
     the spin loop ends between two callbacks, the context still valid, so ``main`` can
-    publish its safe state and exit 0.
+    publish its safe state and exit 0. The participant is kept off DDS shared memory
+    (:mod:`pamplate_runtime.dds`: a tool joining the graph stalled every publisher).
     """
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, lambda *_: _stop.set())
+    changes, transports = dds.udp_only(os.environ, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
+    os.environ.update(changes)  # read by rmw_fastrtps when rclpy.init creates the participant
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.logging.get_logger("pamplate_runtime").info(transports)
 
 
 def stop_requested() -> bool:
@@ -94,6 +100,17 @@ def use_realtime_priority(node, priority: int) -> None:
     node.get_logger().info(f"real-time scheduling: SCHED_FIFO priority {priority}")
 
 
+def give_up_realtime_priority(node, share: float, seconds: float) -> None:
+    """Every thread back to normal scheduling: the loop overran (:mod:`pamplate_runtime.cpu_budget`)."""
+    for thread in os.listdir("/proc/self/task"):
+        with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+            os.sched_setscheduler(int(thread), os.SCHED_OTHER, os.sched_param(0))
+    node.get_logger().error(
+        f"{REALTIME_PRIORITY} given up: the node used {share:.0%} of a core for {seconds:g} s "
+        "(its loop cannot keep up; at real-time priority it would starve the machine): normal scheduling"
+    )
+
+
 @contextlib.contextmanager
 def cpu_wakeup_latency(node, limit: float):
     """Hold a PM QoS request for at most ``limit`` [s] of CPU wake-up latency while the block
@@ -137,10 +154,12 @@ def spin(node, step=None) -> None:
     rebuilds its wait set in Python on every wake-up, and with it the simulator (1 kHz
     poll) used 63 % of a core instead of 33 %. The wait is bounded (0.1 s) so
     that a signal is seen even when nothing wakes the executor, e.g. on simulated time
-    once ``/clock`` has stopped.
+    once ``/clock`` has stopped. A real-time process that stays busier than its CPU
+    budget gives its priority up, so that an overrunning loop cannot wedge the machine.
     """
     executor = EventsExecutor()
     executor.add_node(node)
+    budget = CpuBudget() if os.sched_getscheduler(0) == os.SCHED_FIFO else None
     try:
         while rclpy.ok() and not _stop.is_set():
             if step is None:
@@ -148,6 +167,9 @@ def spin(node, step=None) -> None:
             else:
                 step()
                 executor.spin_once(timeout_sec=0.0)
+            if budget is not None and (share := budget.overrun()) is not None:
+                give_up_realtime_priority(node, share, budget.window * budget.windows)
+                budget = None
     finally:
         executor.remove_node(node)
 

@@ -4,6 +4,7 @@ Wiring only; the rig (plant, sensors, command hold) is :mod:`pamplate_sim.rig`.
 Real time (``real_time_factor: 1.0``): a 1 ms wall timer publishes the samples that
 fell due (so at most ~1 ms after their instant), stamped with wall time; the plant is
 integrated only from event to event (samples, command arrivals), one RK4 step each.
+A callback catches up at most ``MAX_CATCH_UP``: slower than real time, real time slips.
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
 as possible: ``main`` alternates one step to the next sample instant (publishing
 ``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
@@ -17,6 +18,7 @@ import numpy as np
 import pamplate_topics as topics
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pamplate_runtime.blocking import BlockedTime
 from pamplate_runtime.node_runtime import declare_realtime_parameters, run
 from pamplate_runtime.parameters import declare_dataclass_parameters, installed_config, refuse_unless, ros_parameters
 from pamplate_runtime.params_files import node_key
@@ -34,6 +36,10 @@ from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
 
 #: Wall period of the real-time timer [s]: bounds the delay from a sample's instant to its message.
 POLL_PERIOD = 1e-3
+#: [s] of simulated time one callback may catch up. A simulator slower than real time
+#: (a starved CPU, a tiny integration_step) otherwise takes ever longer callbacks that
+#: never return to the spin loop: no signal handled, no CPU budget checked.
+MAX_CATCH_UP = 0.05
 
 
 class SimulatorNode(Node):
@@ -78,9 +84,11 @@ class SimulatorNode(Node):
         self._wall_start = time.monotonic()
         self._stamp_origin_ns = self.get_clock().now().nanoseconds  # real time: simulated t = 0 now
         self._paused_since = self._wall_start if self.config.paused else None
+        self._slipped = 0.0  # [s] of simulated time dropped because the simulator fell behind real time
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
+        self._publish_blocked = BlockedTime()  # a DDS lock held elsewhere stalls every sample
         if not self.runs_flat_out:
             self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
@@ -93,16 +101,28 @@ class SimulatorNode(Node):
 
     def _wall_target(self) -> float:
         now = time.monotonic() if self._paused_since is None else self._paused_since
-        return (now - self._wall_start) * self.config.real_time_factor
+        target = (now - self._wall_start) * self.config.real_time_factor
+        behind = target - self.rig.time - MAX_CATCH_UP
+        if behind > 0 and self._paused_since is None:  # real time slips instead, as in a pause
+            self._stand_still(behind / self.config.real_time_factor)
+            self._slipped += behind
+            target -= behind
+            self.get_logger().warning(
+                f"slower than real time: {self._slipped:.3f} s of simulated time dropped so far",
+                throttle_duration_sec=1.0,
+            )
+        return target
+
+    def _stand_still(self, seconds: float) -> None:
+        """Simulated time goes on from where it stopped; real-time stamps stay wall time."""
+        self._wall_start += seconds
+        self._stamp_origin_ns += round(seconds * 1e9)
 
     def _set_paused(self, paused: bool) -> None:
         if paused and self._paused_since is None:
             self._paused_since = time.monotonic()
         elif not paused and self._paused_since is not None:
-            # Simulated time goes on from where it stopped; real-time stamps stay wall time.
-            stood_still = time.monotonic() - self._paused_since
-            self._wall_start += stood_still
-            self._stamp_origin_ns += round(stood_still * 1e9)
+            self._stand_still(time.monotonic() - self._paused_since)
             self._paused_since = None
         self.get_logger().info("paused" if paused else f"running from t = {self.rig.time:.3f} s")
 
@@ -130,10 +150,12 @@ class SimulatorNode(Node):
         if t < self.rig.time:
             return
         for sample in self.rig.advance_to(t) if integrate else self.rig.samples_until(t):
+            self._publish_blocked.start()
             if isinstance(sample, TouchSample):
                 self._publish_touch(sample)
             else:
                 self._publish_imu(sample)
+            self._publish_blocked.stop()
         if self.clock_pub is not None:
             self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(t)))
         if self.rig.time >= self._next_diagnostics:
@@ -207,6 +229,10 @@ class SimulatorNode(Node):
             "commands_rejected_old": str(rig.refusals.counts[OLD]),
             "commands_rejected_future": str(rig.refusals.counts[FUTURE]),
             "ball_on_plate": str(rig.ball_on_plate).lower(),
+            # Not runnable inside a sample's publish (a lock or sleep, not CPU load): 0 when DDS never stalls it.
+            "publish_blocked_max [ms]": f"{self._publish_blocked.take_window() * 1e3:.3f}",
+            "publish_blocked_max_since_start [ms]": f"{self._publish_blocked.longest_ever * 1e3:.3f}",
+            "behind_real_time_dropped [s]": f"{self._slipped:.3f}",
         }
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
