@@ -20,6 +20,12 @@ simulator:
     initial_x: 0.0               # [m] ball position after start-up and sim/reset
     initial_y: 0.0               # [m]
     paused: false                # time stands still (no steps, no messages) until set false; the launcher starts paused
+    # Lock-step (launch --lockstep): simulated time advances one lockstep_period at a time, each
+    # once the controller (use_sim_time) has sent that period's valve command; publishes /clock,
+    # real_time_factor unused. A busy machine makes the run slower, never different.
+    lockstep: false
+    lockstep_period: 5.0e-3      # [s] the controller's period (1 / rate in controller.yaml); the launcher sets it
+    lockstep_timeout: 2.0        # [s] wall-clock wait for the command; then the stall is logged and time goes on
     touchscreen:
       rate: 200.0                # [Hz] read cycles (X, then Y, then pressure)
       x_to_y_delay: 1.0e-3       # [s] X sample to Y sample

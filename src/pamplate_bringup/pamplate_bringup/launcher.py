@@ -3,6 +3,7 @@
     launch                                   # simulator + reference + controller, until Ctrl-C
     launch --scenario demo --record          # the README's demo: bag and report in runs/<time>/
     launch --hardware --port /dev/ttyACM0 --reference circle --duration 60 --record
+    launch --lockstep --scenario demo --record   # simulated time in lock-step: a busy machine only slows it
 
 Nodes run as separate processes exactly like ``ros2 run`` (ament index prefix +
 ``lib/<package>/<executable> --ros-args --params-file ...``). If one dies the others
@@ -37,6 +38,10 @@ from pamplate_bringup.scenario_runner import ScenarioRunner
 SETTLE = 1.0             # [s] the graph must look complete this long before t = 0
 SIMULATOR = "simulator"
 SIM_PAUSED = "paused"    # the simulator's parameter: the launcher starts it paused
+SIM_LOCKSTEP = "lockstep"
+SIM_LOCKSTEP_PERIOD = "lockstep_period"
+CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
+USE_SIM_TIME = "use_sim_time"
 POLL = 0.02              # [s]
 
 
@@ -77,6 +82,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="assignments", metavar="NODE:PARAM=VALUE", action="append", default=[],
                    type=_assignment, help="override a node parameter, e.g. reference:circle.radius=0.08 (repeatable)")
     p.add_argument("--duration", type=float, help="[s] stop after this long (from when the graph is up)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="simulated time in lock-step with the controller: the simulator advances one control "
+                        "period at a time, once the controller answered it; every node (and --duration, the "
+                        "scenario's times, the bag) on simulated time. A busy machine makes the run slower, "
+                        "never different")
     p.add_argument("--record", nargs="?", const="", metavar="DIR", type=str,
                    help="record a bag (and write the report) in DIR (default: runs/<date-time>[-scenario])")
     p.add_argument("--no-report", action="store_true", help="with --record: do not write the report")
@@ -103,18 +113,46 @@ def build_scenario(args, config_dir: Path) -> Scenario:
     for node, name, value in args.assignments:
         parameters.setdefault(node, {})[name] = value
     mode = args.mode or base.mode
+    if args.lockstep:
+        if mode != "sim":
+            raise ScenarioError("--lockstep needs the simulator (the rig runs in real time)")
+        parameters = lockstep_parameters(parameters, config_dir, record=args.record is not None)
     duration = args.duration if args.duration is not None else base.duration
     if duration is not None and duration <= 0:
         raise ScenarioError(f"--duration must be > 0 s, got {duration}")
     return Scenario(base.name, base.description, mode, duration, parameters, base.events)
 
 
+def lockstep_parameters(parameters: dict, config_dir: Path, record: bool) -> dict:
+    """``parameters`` with the simulator in lock-step at the controller's period, the others on /clock."""
+    controller = parameters.get("controller", {})
+    rate = controller.get(CONTROLLER_RATE, _yaml_parameter(config_dir / "controller.yaml", CONTROLLER_RATE))
+    if not (isinstance(rate, (int, float)) and rate > 0):
+        raise ScenarioError(f"--lockstep: the controller's {CONTROLLER_RATE} must be > 0 Hz, got {rate!r}")
+    parameters = {node: dict(values) for node, values in parameters.items()}
+    parameters.setdefault(SIMULATOR, {}).update({SIM_LOCKSTEP: True, SIM_LOCKSTEP_PERIOD: 1.0 / rate})
+    for node in ("reference", "controller", *(("recorder",) if record else ())):
+        parameters.setdefault(node, {})[USE_SIM_TIME] = True
+    return parameters
+
+
+def _yaml_parameter(path: Path, name: str):
+    """``name`` from the first section of a parameters file that sets it (None if none does)."""
+    for section in yaml.safe_load(path.read_text()).values():
+        values = section.get("ros__parameters", {})
+        if name in values:
+            return values[name]
+    return None
+
+
 class Launch:
     """One run of the graph: start, wait until up, events, stop in order."""
 
     def __init__(self, nodes: list[graph.NodeSpec], config_dir: Path, overrides_dir: Path, scenario: Scenario,
-                 supervisor: Supervisor, env: dict[str, str], startup_timeout: float = 60.0):
+                 supervisor: Supervisor, env: dict[str, str], startup_timeout: float = 60.0,
+                 sim_time: bool = False):
         self.nodes = nodes
+        self.sim_time = sim_time  # the run's clock (--duration, event times) is /clock
         self.startup_timeout = startup_timeout
         self.config_dir = config_dir
         self.overrides_dir = overrides_dir
@@ -153,7 +191,7 @@ class Launch:
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         runner = None
         try:
-            runner = ScenarioRunner(context)
+            runner = ScenarioRunner(context, use_sim_time=self.sim_time)
             executor = SingleThreadedExecutor(context=context)
             executor.add_node(runner)
             deadline = time.monotonic() + self.startup_timeout
@@ -213,12 +251,13 @@ class Launch:
                 return
 
     def _run_events(self, runner, executor) -> None:
-        start = time.monotonic()
+        now = (lambda: runner.get_clock().now().nanoseconds * 1e-9) if self.sim_time else time.monotonic
+        start = now()
         pending = []
         events = list(self.scenario.events)
         duration = self.scenario.duration
         while not self.stop_requested:
-            elapsed = time.monotonic() - start
+            elapsed = now() - start
             if duration is not None and elapsed >= duration:
                 self.supervisor.say(f"{duration:g} s done")
                 return
@@ -267,7 +306,7 @@ def main(argv=None) -> int:
 def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scenario, run_dir: Path | None) -> int:
     supervisor = Supervisor(log_dir=run_dir / "logs" if run_dir else None, stop_timeout=args.stop_timeout)
     launch = Launch(nodes, config_dir, overrides_dir, scenario, supervisor, node_environment(os.environ),
-                    args.startup_timeout)
+                    args.startup_timeout, sim_time=args.lockstep)
     if run_dir:
         record = experiment_config.experiment_record(nodes, launch.commands(), config_dir, overrides_dir, scenario,
                                                      [Path(sys.argv[0]).name, *(argv or sys.argv[1:])])

@@ -1,6 +1,7 @@
 """The recorder node: every topic of the experiment into one rosbag2 bag (MCAP).
 
-Like ``ros2 bag record``, it subscribes to a topic once a publisher appears, with a
+Messages are stored at the node's clock when received: with ``use_sim_time`` (``launch
+--lockstep``), simulated time. Like ``ros2 bag record``, it subscribes to a topic once a publisher appears, with a
 QoS compatible with every publisher's offer, and stores the offered profiles in the
 bag so that ``ros2 bag play`` can offer them again. Messages stay CDR bytes (raw
 subscriptions); nothing is decoded.
@@ -18,6 +19,7 @@ import yaml
 from ament_index_python.packages import get_package_share_directory
 from pamplate_runtime.node_runtime import run
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
@@ -81,8 +83,11 @@ class Recorder(Node):
         (self.path / EXPERIMENT_FILE).write_text(config_text)
         self.counts: dict[str, int] = {}
         self.started = time.monotonic()
-        self.create_timer(DISCOVERY_PERIOD, self._discover)
-        self.create_timer(chunk_period, self.bag.flush)
+        # Wall-clock timers: on simulated time (use_sim_time) the recorder must subscribe
+        # before /clock runs, and a kill -9 may lose chunk_period of wall time, not of /clock.
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
+        self.create_timer(chunk_period, self.bag.flush, clock=wall)
         self.get_logger().info(f"recording {len(self.wanted)} topics to {self.path}")
 
     def _experiment_text(self, path: str) -> str:

@@ -45,8 +45,9 @@ def _parameters_answer(response) -> str:
 
 
 class ScenarioRunner(Node):
-    def __init__(self, context):
-        super().__init__("launcher", context=context)
+    def __init__(self, context, use_sim_time: bool = False):
+        super().__init__("launcher", context=context,
+                         parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         topic = pamplate_topics.EXPERIMENT_EVENT
         self.events = self.create_publisher(topic.type, topic.name, topic.qos)
         self._sim_clients = {}

@@ -42,12 +42,24 @@ class SimulatorConfig:
         metadata=doc("-", "time stands still: nothing integrated or published (the launcher starts paused and "
                      "resumes once every node is up, so start-up work never competes with the balancing)"),
     )
+    lockstep: bool = field(
+        metadata=doc("-", "advance one lockstep_period at a time, each only once the controller's valve command "
+                     "for it arrived (publishes /clock; real_time_factor is not used)", read_only=True)
+    )
+    lockstep_period: float = field(
+        metadata=doc("s", "lock-step: the controller's period (1 / its rate)", read_only=True)
+    )
+    lockstep_timeout: float = field(
+        metadata=doc("s", "lock-step: longest wall-clock wait for the controller's command; then the stall is "
+                     "logged and simulated time goes on without it")
+    )
 
     def __post_init__(self) -> None:
         check_values(
             "",
             self,
-            positive=("integration_step", "command_timeout", "diagnostics_period"),
+            positive=("integration_step", "command_timeout", "diagnostics_period", "lockstep_period",
+                      "lockstep_timeout"),
             non_negative=("real_time_factor",),
         )
         if self.integration_step > MAX_STEP:
@@ -61,7 +73,7 @@ class SimulatorConfig:
 
     @property
     def publishes_clock(self) -> bool:
-        return self.real_time_factor != 1.0
+        return self.lockstep or self.real_time_factor != 1.0
 
 
 @dataclass(frozen=True)

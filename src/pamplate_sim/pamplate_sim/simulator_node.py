@@ -7,6 +7,9 @@ integrated only from event to event (samples, command arrivals), one RK4 step ea
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
 as possible: ``main`` alternates one step to the next sample instant (publishing
 ``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
+Lock-step (``lockstep: true``, :mod:`pamplate_sim.lockstep`): one control period at a
+time, each once the controller's command for it arrived; a wall timer only starts the
+run and notices a controller that does not answer.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.lockstep import NO_CONTROLLER, STALL, LockStep
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
@@ -31,6 +35,10 @@ from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
 
 #: Wall period of the real-time timer [s]: bounds the delay from a sample's instant to its message.
 POLL_PERIOD = 1e-3
+#: Wall period of the lock-step timer [s]: starts the run, checks the wait, repeats ``/clock``.
+LOCKSTEP_POLL = 0.02
+#: [s] wall: a lock-step wait this long repeats ``/clock`` (a controller that joined late missed it).
+CLOCK_REPEAT = 0.1
 
 
 class SimulatorNode(Node):
@@ -76,10 +84,16 @@ class SimulatorNode(Node):
         self._touch_count = self._imu_count = 0
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
-        if not self.runs_flat_out:
+        self.lockstep = (
+            LockStep(self.config.lockstep_period, self.config.lockstep_timeout) if self.config.lockstep else None
+        )
+        if self.lockstep is not None:
+            self.create_timer(LOCKSTEP_POLL, self._on_lockstep_timer)
+        elif not self.runs_flat_out:
             self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
-            f"simulating at real_time_factor {self.config.real_time_factor}"
+            (f"simulating in lock-step with the controller every {self.config.lockstep_period:g} s"
+             if self.lockstep else f"simulating at real_time_factor {self.config.real_time_factor}")
             + (", publishing /clock" if self.clock_pub else "")
             + (", paused" if self.config.paused else "")
         )
@@ -99,6 +113,8 @@ class SimulatorNode(Node):
             self._wall_start += stood_still
             self._stamp_origin_ns += round(stood_still * 1e9)
             self._paused_since = None
+            if self.lockstep is not None:
+                self.lockstep.restart_wait(time.monotonic())
         self.get_logger().info("paused" if paused else f"running from t = {self.rig.time:.3f} s")
 
     def _stamp(self, t: float) -> Time:
@@ -112,7 +128,33 @@ class SimulatorNode(Node):
     @property
     def runs_flat_out(self) -> bool:
         """As fast as possible: ``main`` calls :meth:`step` between executor polls."""
-        return self.config.real_time_factor == 0.0
+        return self.config.real_time_factor == 0.0 and not self.config.lockstep
+
+    def _on_lockstep_timer(self) -> None:
+        if self._paused_since is not None:
+            return
+        lock, wall = self.lockstep, time.monotonic()
+        found = lock.check(wall)
+        if found == NO_CONTROLLER:
+            self.get_logger().info(
+                f"lock-step: no controller yet (no valve command stamped t = {lock.time:.3f} s): "
+                "simulated time goes on with its first command"
+            )
+        elif found == STALL:
+            self.get_logger().warning(
+                f"lock-step stall {lock.stalls}: no valve command stamped t = {lock.time:.3f} s within "
+                f"{lock.timeout:g} s (wall); going on without it (the held command runs out, then neutral). "
+                f"Is the controller running, with use_sim_time and rate 1/{lock.period:g} s?"
+            )
+        if lock.waiting:
+            if wall - lock.waiting_since > CLOCK_REPEAT:
+                self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))  # for a late joiner
+        else:
+            self._lockstep_go()
+
+    def _lockstep_go(self) -> None:
+        """The next control period: integrate to its end, publish, wait for the answer."""
+        self._advance(self.lockstep.next_boundary(time.monotonic()), integrate=True)
 
     def step(self) -> None:
         """Advance to the next sample instant (fast mode)."""
@@ -196,6 +238,8 @@ class SimulatorNode(Node):
             "commands_rejected_non_finite": str(rig.commands_rejected),
             "ball_on_plate": str(rig.ball_on_plate).lower(),
         }
+        if self.lockstep is not None:
+            values["lockstep_stalls"] = str(self.lockstep.stalls)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
         self._diag_window = (rig.time, wall, self._touch_count, self._imu_count)
@@ -203,13 +247,26 @@ class SimulatorNode(Node):
     # Inputs ----------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
+        if self.lockstep is not None:
+            self._on_lockstep_command(msg)
+            return
         if self.config.real_time_factor > 0 and self._paused_since is None:
             self._advance(self._wall_target(), integrate=True)  # the old command acted until now
+        self._take_command(msg)
+
+    def _take_command(self, msg) -> None:
         if not self.rig.command(np.array([msg.valve_x, msg.valve_y])):
             self.get_logger().warning(
                 f"ignoring a non-finite valve command ({msg.valve_x}, {msg.valve_y}); treated as missing",
                 throttle_duration_sec=1.0,
             )
+
+    def _on_lockstep_command(self, msg) -> None:
+        """Acts from the boundary the simulator waits at; the answer to it goes on."""
+        self._take_command(msg)
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self.lockstep.answer(stamp) and self._paused_since is None:
+            self._lockstep_go()
 
     def _on_push(self, request, response):
         return _answer(response, self.rig.push(request.dx, request.dy, request.dvx, request.dvy), "pushed")

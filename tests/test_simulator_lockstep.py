@@ -1,0 +1,125 @@
+"""Lock-step: the simulator advances one control period at a time, each once it is answered.
+
+The rule itself (pamplate_sim.lockstep, no ROS), then the simulator process with the
+test as its controller: simulated time stands still while the answer is missing, goes
+on with it, and a controller that stops answering is logged as a stall after
+``lockstep_timeout`` instead of being waited for forever or silently skipped.
+"""
+
+from __future__ import annotations
+
+import pamplate_topics as topics
+import pytest
+from builtin_interfaces.msg import Time
+from ros_processes import isolated_env, start, stop, wait_for
+
+from pamplate_msgs.msg import ValveCommand
+from pamplate_sim.lockstep import NO_CONTROLLER, STALL, LockStep
+
+PERIOD = 0.005  # [s]
+
+
+def test_the_answer_is_a_command_stamped_at_or_after_the_boundary():
+    lock = LockStep(PERIOD, timeout=1.0)
+    assert lock.next_boundary(wall=10.0) == pytest.approx(PERIOD) and lock.waiting
+    with pytest.raises(RuntimeError, match="not answered"):
+        lock.next_boundary(wall=10.0)
+    assert not lock.answer(0.0)  # the previous period's command
+    assert lock.waiting
+    assert lock.answer(PERIOD - 1e-9)  # the same instant, rounded to whole ns
+    assert not lock.waiting and lock.answers == 1
+    assert not lock.answer(PERIOD)  # nothing asked
+    assert lock.next_boundary(wall=10.1) == pytest.approx(2 * PERIOD)
+
+
+def test_before_the_first_answer_time_does_not_start_then_a_missing_one_is_a_stall():
+    lock = LockStep(PERIOD, timeout=1.0)
+    lock.next_boundary(wall=0.0)
+    assert lock.check(0.99) is None
+    assert lock.check(1.0) == NO_CONTROLLER and lock.waiting and lock.stalls == 0
+    assert lock.check(1.5) is None  # a fresh timeout
+    assert lock.answer(PERIOD)
+    lock.next_boundary(wall=3.0)
+    assert lock.check(3.5) is None
+    lock.restart_wait(3.5)  # resumed after a pause
+    assert lock.check(4.2) is None
+    assert lock.check(4.5) == STALL and not lock.waiting and lock.stalls == 1
+    assert lock.check(10.0) is None  # nothing to wait for
+    with pytest.raises(ValueError):
+        LockStep(0.0, 1.0)
+
+
+def _stamp(seconds: float) -> Time:
+    ns = round(seconds * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class Controller:
+    """The test as the controller: it sees /clock and answers the periods it is told to."""
+
+    def __init__(self, node):
+        self.node = node
+        self.clock: list[float] = []
+        node.create_subscription(topics.CLOCK.type, topics.CLOCK.name,
+                                 lambda m: self.clock.append(m.clock.sec + m.clock.nanosec * 1e-9), topics.CLOCK.qos)
+        self.valves = node.create_publisher(topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name,
+                                            topics.VALVE_COMMAND.qos)
+
+    @property
+    def now(self) -> float:
+        return self.clock[-1] if self.clock else 0.0
+
+    def answer(self) -> None:
+        msg = ValveCommand(valve_x=5.0, valve_y=5.0)
+        msg.header.stamp = _stamp(self.now)
+        self.valves.publish(msg)
+
+    def answer_until(self, t: float, timeout: float = 60.0) -> None:
+        """Answer every period until simulated time reaches ``t``."""
+        def answered() -> bool:
+            if self.now < t - 1e-9:
+                self.answer()
+            return self.now >= t - 1e-9
+
+        assert wait_for(answered, timeout, interval=0.002, spin=self.node.spin_for), f"stuck at {self.now}"
+
+
+def _simulator(ros_node, tmp_path, timeout: float):
+    log = tmp_path / "simulator.log"
+    process = start("pamplate_sim", "simulator", "--ros-args", "-p", "lockstep:=true", "-p", "seed:=1",
+                    "-p", f"lockstep_period:={PERIOD}", "-p", f"lockstep_timeout:={timeout}",
+                    env=isolated_env(ros_node.domain_id), log=log)
+    return process, log
+
+
+def test_simulated_time_waits_for_the_answer_and_goes_on_with_it(ros_node, tmp_path):
+    controller = Controller(ros_node)
+    process, log = _simulator(ros_node, tmp_path, timeout=30.0)
+    try:
+        assert wait_for(lambda: controller.clock, 60, spin=ros_node.spin_for), log.read_text()
+        assert controller.now == pytest.approx(PERIOD)
+        controller.answer_until(0.1)
+        ros_node.spin_for(1.0)  # unanswered: time stands still (the timeout is far off)
+        assert max(controller.clock) == pytest.approx(0.1)
+        controller.answer()
+        assert wait_for(lambda: controller.now > 0.1, 30, spin=ros_node.spin_for)
+        assert controller.now == pytest.approx(0.1 + PERIOD)
+        steps = sorted(set(controller.clock))
+        assert steps == pytest.approx([PERIOD * k for k in range(1, len(steps) + 1)])  # one period at a time
+    finally:
+        assert stop(process) == 0, log.read_text()
+    assert "stall" not in log.read_text()
+
+
+def test_a_controller_that_stops_answering_is_a_logged_stall(ros_node, tmp_path):
+    controller = Controller(ros_node)
+    process, log = _simulator(ros_node, tmp_path, timeout=0.5)
+    try:
+        assert wait_for(lambda: controller.clock, 60, spin=ros_node.spin_for), log.read_text()
+        controller.answer_until(0.05)
+        assert wait_for(lambda: controller.now >= 0.05 + 2 * PERIOD, 30, spin=ros_node.spin_for)
+    finally:
+        assert stop(process) == 0, log.read_text()
+    text = log.read_text()
+    assert "lock-step stall 1: no valve command stamped t = 0.050 s within 0.5 s (wall)" in text
+    assert "use_sim_time" in text
