@@ -17,7 +17,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import pytest
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,12 +26,15 @@ _domains = itertools.count()
 _held: list = []  # lock files of the domains handed out, oldest first
 DOMAINS = 101
 
-#: For tests of the whole graph in real time on a shared 2-core VM. A plant process
-#: stalled for about 0.4 s or more loses the ball (docs/control.md, fail-safe); the
-#: simulator's paused start and 50 ms command hold made that rare (no rerun in the last
-#: clean CI runs), but the VM itself stalls now and then. A rerun tells that apart from
-#: a broken graph, which fails every time.
-real_time_graph = pytest.mark.flaky(reruns=2)
+#: [wall s per simulated s] the slowest a lock-step graph (simulator ``lockstep``, the
+#: other nodes ``use_sim_time``) may run before a wait counts as hung: measured about
+#: 0.4 wall s per simulated s on an idle 2-core machine, up to 4 at load 12.
+SLOWEST_LOCKSTEP = 10.0
+
+
+def lockstep_timeout(simulated: float, startup: float = 60.0) -> float:
+    """[s] wall: how long a lock-step run of ``simulated`` seconds (after ``startup``) may take."""
+    return SLOWEST_LOCKSTEP * simulated + startup
 
 
 def executable(package: str, name: str) -> Path:

@@ -2,11 +2,12 @@
 
 Each runs as its own process, started like ``ros2 run``; the test only watches
 (state/true, reference, controller/status) and uses the simulator's services and the
-reference node's parameter service, as a user would. The graph runs on simulated
-time (the simulator publishes /clock at a quarter of real time, the nodes use_sim_time), so
-that a machine shared with other jobs cannot starve the 200 Hz loop: waits and
-windows below are in simulated seconds. The real-time timing is measured by
-bench/bench_control.py.
+reference node's parameter service, as a user would. The graph runs in lock-step on
+simulated time (the simulator advances each control period once the controller has
+answered it; the nodes use_sim_time), so that a machine shared with other jobs makes
+the run slower, never different: waits and windows below are in simulated seconds,
+and the wall-clock timeouts only catch a graph that hangs. The real-time timing is
+measured by bench/bench_control.py.
 """
 
 import numpy as np
@@ -14,12 +15,11 @@ import pamplate_topics as topics
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_processes import isolated_env, start, stop, wait_for
+from ros_processes import isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_msgs.msg import ControllerStatus
 from pamplate_msgs.srv import PlaceBall, PushBall
 
-REAL_TIME_FACTOR = 0.25
 SIM_TIME = ("--ros-args", "-p", "use_sim_time:=true")
 
 
@@ -49,7 +49,7 @@ class Watcher:
     def wait(self, simulated):
         """Spin until ``simulated`` seconds of simulated time have passed (per state/true)."""
         start = self.states[-1][0]
-        timeout = 3 * simulated / REAL_TIME_FACTOR + 10
+        timeout = lockstep_timeout(simulated, startup=30.0)
         assert wait_for(lambda: self.states[-1][0] >= start + simulated, timeout, spin=self.node.spin_for)
 
     def window(self, seconds_back):
@@ -81,7 +81,7 @@ def graph(ros_node, tmp_path):
             "-p",
             "seed:=7",
             "-p",
-            f"real_time_factor:={REAL_TIME_FACTOR}",
+            "lockstep:=true",
             env=env,
             log=logs["simulator"],
         ),

@@ -6,6 +6,10 @@ ball is stabilized; the bag holds every topic at its configured rate; the metric
 from the bag match those from the same run's messages received live by the test.
 Killing one node makes the launcher stop the rest and exit non-zero naming it;
 SIGINT mid-run stops everything in order and closes the bag.
+
+Every run is ``--lockstep``: simulated time advances each control period once the
+controller has answered it, so a busy machine makes a run slower, not different.
+Durations and rates are in simulated seconds; wall-clock timeouts only catch a hang.
 """
 
 from __future__ import annotations
@@ -21,13 +25,14 @@ import pytest
 import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
-from ros_processes import CONFIG, ROOT, alive, isolated_env, real_time_graph, start, stop, wait_for
+from rclpy.parameter import Parameter
+from ros_processes import CONFIG, ROOT, alive, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_bringup import analysis
 
 PLACE = (0.08, -0.06)   # [m] 100 mm off centre
-CIRCLE_AT = 9.0         # [s]
-DURATION = 21.0         # [s]
+CIRCLE_AT = 7.0         # [s] simulated
+DURATION = 16.0         # [s] simulated: 2 s into the circle, then most of a 10 s lap
 
 
 def _scenario_file(tmp_path):
@@ -64,6 +69,7 @@ class LiveRecorder:
 
     def __init__(self, node):
         self.builder = ExperimentBuilder()
+        node.set_parameters([Parameter("use_sim_time", value=True)])  # received at /clock, as the recorder
         self.clock = node.get_clock()
         for topic in self.TOPICS:
             node.create_subscription(topic.type, topic.name, self._callback(node.resolve_topic_name(topic.name)),
@@ -73,16 +79,16 @@ class LiveRecorder:
         return lambda msg: self.builder.add(name, msg, self.clock.now().nanoseconds)
 
 
-@real_time_graph
 def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     live = LiveRecorder(ros_node)
     run = tmp_path / "run"
     log = tmp_path / "launch.log"
-    launcher = start("pamplate_bringup", "launch", "--scenario", "short_demo", "--experiments",
+    launcher = start("pamplate_bringup", "launch", "--lockstep", "--scenario", "short_demo", "--experiments",
                      str(_scenario_file(tmp_path)), "--record", str(run),
                      env=isolated_env(ros_node.domain_id), log=log)
     try:
-        assert wait_for(lambda: launcher.poll() is not None, timeout=DURATION + 120, spin=ros_node.spin_for)
+        assert wait_for(lambda: launcher.poll() is not None, timeout=lockstep_timeout(DURATION),
+                        spin=ros_node.spin_for)
     finally:
         code = stop(launcher)
     text = log.read_text()
@@ -102,24 +108,30 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     assert metrics["tracking"]["rms_error_m"] < 0.02
     assert "ball_off_plate" not in metrics["faults"]["controller"]
 
-    # Every topic at its configured rate. Margins for a loaded 2-core machine: the
-    # simulator's streams within 15 %, the controller's (a Python timer) within 25 %.
+    # Every topic at its configured rate, in simulated time. The simulator and the controller
+    # publish once per simulated period (the controller, in lock-step, answers every one);
+    # the counts are of messages the recorder received between the start and stop events,
+    # on its own /clock, which trails the simulator's by a varying few periods: 3 %. The
+    # reference node is not in the lock-step: its timer skips periods when its /clock lags
+    # (measured down to 85 % at load 10), which the controller bridges by extrapolating.
     data, config = read_bag(run / "bag")
     assert yaml.safe_load(config)["nodes"]["simulator"]["params_files"]
     control_rate = _rate("controller.yaml", "controller", "rate")
     expected = {
-        "touchscreen": (_rate("simulator.yaml", "simulator", "touchscreen", "rate"), 0.85),
-        "imu": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.85),
-        "state/true": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.85),
-        "reference": (_rate("reference.yaml", "reference", "rate"), 0.85),
-        "valve_command": (control_rate, 0.75),
-        "controller/status": (control_rate, 0.75),
+        "touchscreen": (_rate("simulator.yaml", "simulator", "touchscreen", "rate"), 0.97),
+        "imu": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.97),
+        "state/true": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.97),
+        "reference": (_rate("reference.yaml", "reference", "rate"), 0.5),
+        "valve_command": (control_rate, 0.97),
+        "controller/status": (control_rate, 0.97),
     }
     for topic, (rate, fraction) in expected.items():
         times = data.receive_times[topic]
         span = times[-1] - times[0]  # the launcher's start to stop events: the duration
-        assert span > DURATION - 0.05
-        assert fraction * rate * span <= len(times) <= 1.05 * rate * span + 1, (topic, len(times), span)
+        assert span > DURATION - 0.1
+        assert fraction * rate * span <= len(times) <= 1.03 * rate * span + 1, (topic, len(times), span)
+    assert "reference stale" not in " ".join(note.message for note in data.status_messages)
+    assert metrics["faults"]["controller"] == {} or "failsafe" not in str(metrics["faults"]["controller"])
     for topic in ("state/estimate", "/diagnostics"):
         assert len(data.receive_times[topic]) > 0, topic
     assert [e.name for e in data.events] == ["place_ball", "set_parameters"]
@@ -135,9 +147,10 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
 
 def _start_graph(ros_node, tmp_path, *args):
     log = tmp_path / "launch.log"
-    launcher = start("pamplate_bringup", "launch", *args, env=isolated_env(ros_node.domain_id), log=log)
+    launcher = start("pamplate_bringup", "launch", "--lockstep", *args, env=isolated_env(ros_node.domain_id),
+                     log=log)
     up = wait_for(lambda: "[launch] graph is up" in log.read_text() or launcher.poll() is not None,
-                  timeout=120, spin=ros_node.spin_for)
+                  timeout=lockstep_timeout(0.0, startup=120.0), spin=ros_node.spin_for)
     assert up and launcher.poll() is None, log.read_text()[-5000:]
     return launcher, log
 
@@ -156,7 +169,6 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     assert not [name for name, pid in pids.items() if alive(pid)], "processes left behind"
 
 
-@real_time_graph
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, signum):
     run = tmp_path / "run"
@@ -179,12 +191,12 @@ def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, 
     assert experiment["git"]["commit"] and "plant.yaml" in " ".join(experiment["nodes"]["controller"]["params_files"])
 
 
-@real_time_graph
 def test_the_readme_demo_command(ros_node, tmp_path):
     """scripts/demo.sh, shortened: stabilized, then the circle; says where the bag and report are."""
     env = isolated_env(ros_node.domain_id, PAMPLATE_RUNS=str(tmp_path))
-    demo = subprocess.run([str(ROOT / "scripts" / "demo.sh"), "--duration", "13"], env=env, capture_output=True,
-                          text=True, timeout=300, start_new_session=True)
+    duration = 11.0  # [s] simulated: the circle starts at 10 s
+    demo = subprocess.run([str(ROOT / "scripts" / "demo.sh"), "--lockstep", "--duration", str(duration)], env=env,
+                          capture_output=True, text=True, timeout=lockstep_timeout(duration), start_new_session=True)
     assert demo.returncode == 0, demo.stdout[-5000:] + demo.stderr[-2000:]
     (run,) = tmp_path.glob("*-demo")
     assert f"bag:     {run}/bag" in demo.stdout

@@ -11,10 +11,10 @@ from __future__ import annotations
 import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
+from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
 from ros_processes import isolated_env, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
-from pamplate_sim.lockstep import NO_CONTROLLER, STALL, LockStep
 
 PERIOD = 0.005  # [s]
 
@@ -47,6 +47,43 @@ def test_before_the_first_answer_time_does_not_start_then_a_missing_one_is_a_sta
     assert lock.check(10.0) is None  # nothing to wait for
     with pytest.raises(ValueError):
         LockStep(0.0, 1.0)
+
+
+def test_a_boundary_at_which_a_reference_is_due_waits_for_it_too():
+    lock = LockStep(PERIOD, timeout=1.0)
+    lock.next_boundary(0.0)
+    assert not lock.reference_seen(0.0)  # the controller has not answered
+    assert lock.answer(PERIOD)
+    lock.next_boundary(0.0)
+    assert lock.answer(2 * PERIOD)  # the reference's period is not known yet: not waited for
+    assert not lock.reference_seen(2 * PERIOD)  # now it is: 10 ms
+    lock.next_boundary(0.0)
+    assert lock.answer(3 * PERIOD)  # none due at 15 ms
+    lock.next_boundary(0.0)
+    assert not lock.answer(4 * PERIOD) and lock.waiting  # one due at 20 ms
+    assert lock.reference_due_at == pytest.approx(4 * PERIOD)
+    assert lock.reference_seen(4 * PERIOD) and not lock.waiting
+    for k in (5, 6):
+        lock.next_boundary(10.0)
+        lock.answer(k * PERIOD)
+    assert lock.waiting and lock.check(10.09) is None
+    assert lock.check(10.2) == REFERENCE_LATE and not lock.waiting  # a skipped set-point is not waited for
+    assert lock.references_late == 1 and lock.stalls == 0
+
+
+def test_the_reference_period_is_the_longer_of_its_last_two_intervals():
+    stream = PeriodicStream()
+    assert not stream.due(100.0)
+    for stamp in (0.0, 0.010, 0.020):
+        stream.seen(stamp)
+    assert stream.period == pytest.approx(0.010)
+    assert not stream.due(0.025) and stream.due(0.030)
+    stream.seen(0.015)  # late, out of order: nothing learnt
+    assert stream.last == pytest.approx(0.020) and stream.period == pytest.approx(0.010)
+    for stamp in (0.055, 0.085):  # 30 Hz on a 5 ms lock-step: 35 ms, then 30 ms
+        stream.seen(stamp)
+    assert stream.period == pytest.approx(0.035)
+    assert not stream.due(0.115) and stream.due(0.120)
 
 
 def _stamp(seconds: float) -> Time:
@@ -121,5 +158,5 @@ def test_a_controller_that_stops_answering_is_a_logged_stall(ros_node, tmp_path)
     finally:
         assert stop(process) == 0, log.read_text()
     text = log.read_text()
-    assert "lock-step stall 1: no valve command stamped t = 0.050 s within 0.5 s (wall)" in text
+    assert "lock-step stall 1 at t = 0.050 s: no valve command stamped t = 0.050 s within 0.5 s (wall)" in text
     assert "use_sim_time" in text

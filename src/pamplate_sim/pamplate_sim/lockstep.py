@@ -9,28 +9,63 @@ controller that does not answer within ``timeout`` wall seconds is a stall: the
 simulator goes on without it (the held command runs out, the valves go neutral) and
 counts it, so that a dead controller is said, never waited for forever. Before the
 controller's first answer, though, the wait goes on: simulated time does not start
-without a controller (DDS discovery on a busy machine took 8-12 s). A busy machine
-makes the run slower, not different.
+without a controller (DDS discovery on a busy machine took 8-12 s).
+
+The reference node is on ``/clock`` too, and publishes every few periods: once its
+set-points have shown its period, a boundary at which one is due also waits for it,
+for at most ``reference_wait`` (without this, a busy machine let its /clock lag until
+the controller called the reference stale). Only that long: rclpy's EventsExecutor
+fires a timer twice at one instant when a clock jump and its own re-check are both
+queued (seen as two set-points with one stamp, then none at the next instant), and a
+set-point skipped so never comes. A busy machine makes the run slower, not different.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 #: [s] a command stamp this much before the boundary still answers it (stamps are whole ns).
 STAMP_TOLERANCE = 1e-6
 #: What :meth:`LockStep.check` found.
-STALL, NO_CONTROLLER = "stall", "no controller"
+STALL, NO_CONTROLLER, REFERENCE_LATE = "stall", "no controller", "reference late"
+
+
+@dataclass
+class PeriodicStream:
+    """Messages a node on ``/clock`` publishes from a timer: the next is due one period
+    after the last. The period is the longer of the last two intervals: a timer whose
+    period is no multiple of the lock-step's alternates between two, and waiting for the
+    shorter would wait for a message not due yet."""
+
+    last: float | None = None  # [s] stamp of the newest message
+    intervals: tuple[float, ...] = ()  # [s] the last two between messages
+
+    def seen(self, stamp: float) -> None:
+        if self.last is not None and stamp > self.last + STAMP_TOLERANCE:
+            self.intervals = (*self.intervals[-1:], stamp - self.last)
+        self.last = stamp if self.last is None else max(self.last, stamp)
+
+    @property
+    def period(self) -> float | None:
+        return max(self.intervals) if self.intervals else None
+
+    def due(self, t: float) -> bool:
+        """A message stamped by ``t`` [s] has not arrived yet (never before the period is known)."""
+        return self.period is not None and t >= self.last + self.period - STAMP_TOLERANCE
 
 
 @dataclass
 class LockStep:
     period: float  # [s] simulated: the controller's period (1 / its rate)
     timeout: float  # [s] wall: longest wait for the controller's answer
+    reference_wait: float = 0.1  # [s] wall: longest wait for a set-point due
     index: int = 0  # boundaries reached: simulated time is index * period
     waiting_since: float | None = None  # [s] wall (monotonic) when the wait for `time` began
     stalls: int = 0  # waits that ran out
     answers: int = 0  # boundaries answered
+    answered: bool = False  # the controller has answered the boundary waited at
+    references_late: int = 0  # waits for a set-point that ran out
+    reference: PeriodicStream = field(default_factory=PeriodicStream)
 
     def __post_init__(self) -> None:
         if not (self.period > 0 and self.timeout > 0):
@@ -51,21 +86,44 @@ class LockStep:
             raise RuntimeError(f"t = {self.time:.3f} s is not answered yet")
         self.index += 1
         self.waiting_since = wall
+        self.answered = False
         return self.time
 
     def answer(self, stamp: float) -> bool:
-        """A valve command stamped ``stamp`` [s] arrived: True if it answers the wait."""
-        if not self.waiting or stamp < self.time - STAMP_TOLERANCE:
+        """A valve command stamped ``stamp`` [s] arrived: True if the wait is over."""
+        if self.waiting and stamp >= self.time - STAMP_TOLERANCE and not self.answered:
+            self.answered = True
+            self.answers += 1
+        return self._over()
+
+    def reference_seen(self, stamp: float) -> bool:
+        """A set-point stamped ``stamp`` [s] arrived: True if the wait is over."""
+        self.reference.seen(stamp)
+        return self._over()
+
+    @property
+    def reference_due_at(self) -> float | None:
+        """[s] stamp of the set-point due next (None before its period is known)."""
+        period = self.reference.period
+        return None if period is None else self.reference.last + period
+
+    def _over(self) -> bool:
+        if not (self.waiting and self.answered) or self.reference.due(self.time):
             return False
         self.waiting_since = None
-        self.answers += 1
         return True
 
     def check(self, wall: float) -> str | None:
-        """What the wait has come to at ``wall``: None (go on waiting), :data:`STALL` (given
-        up, counted: the caller goes on) or, before the first answer, :data:`NO_CONTROLLER`
-        (the wait starts again)."""
-        if not self.waiting or wall - self.waiting_since < self.timeout:
+        """What the wait has come to at ``wall``: None (go on waiting), :data:`STALL` or
+        :data:`REFERENCE_LATE` (given up, counted: the caller goes on) or, before the first
+        answer, :data:`NO_CONTROLLER` (the wait starts again)."""
+        if not self.waiting:
+            return None
+        if self.answered and wall - self.waiting_since >= self.reference_wait:
+            self.waiting_since = None
+            self.references_late += 1
+            return REFERENCE_LATE
+        if wall - self.waiting_since < self.timeout:
             return None
         if self.answers == 0:
             self.waiting_since = wall

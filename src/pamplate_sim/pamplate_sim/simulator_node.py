@@ -27,7 +27,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
-from pamplate_sim.lockstep import NO_CONTROLLER, STALL, LockStep
+from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
@@ -89,6 +89,9 @@ class SimulatorNode(Node):
         )
         if self.lockstep is not None:
             self.create_timer(LOCKSTEP_POLL, self._on_lockstep_timer)
+            self.create_subscription(
+                topics.REFERENCE.type, topics.REFERENCE.name, self._on_reference, topics.REFERENCE.qos
+            )
         elif not self.runs_flat_out:
             self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
@@ -142,9 +145,16 @@ class SimulatorNode(Node):
             )
         elif found == STALL:
             self.get_logger().warning(
-                f"lock-step stall {lock.stalls}: no valve command stamped t = {lock.time:.3f} s within "
-                f"{lock.timeout:g} s (wall); going on without it (the held command runs out, then neutral). "
-                f"Is the controller running, with use_sim_time and rate 1/{lock.period:g} s?"
+                f"lock-step stall {lock.stalls} at t = {lock.time:.3f} s: no valve command stamped t = "
+                f"{lock.time:.3f} s within {lock.timeout:g} s (wall); going on without it (the held command "
+                f"runs out, then neutral). Is the controller running, with use_sim_time and rate 1/{lock.period:g} s?"
+            )
+        elif found == REFERENCE_LATE:
+            self.get_logger().info(
+                f"lock-step: the reference set-point stamped t = {lock.reference_due_at:.3f} s later than "
+                f"{lock.reference_wait:g} s (wall); going on without it "
+                f"({lock.references_late} so far)",
+                throttle_duration_sec=10.0,
             )
         if lock.waiting:
             if wall - lock.waiting_since > CLOCK_REPEAT:
@@ -240,6 +250,7 @@ class SimulatorNode(Node):
         }
         if self.lockstep is not None:
             values["lockstep_stalls"] = str(self.lockstep.stalls)
+            values["lockstep_references_late"] = str(self.lockstep.references_late)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
         self._diag_window = (rig.time, wall, self._touch_count, self._imu_count)
@@ -264,8 +275,11 @@ class SimulatorNode(Node):
     def _on_lockstep_command(self, msg) -> None:
         """Acts from the boundary the simulator waits at; the answer to it goes on."""
         self._take_command(msg)
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if self.lockstep.answer(stamp) and self._paused_since is None:
+        if self.lockstep.answer(_seconds(msg.header.stamp)) and self._paused_since is None:
+            self._lockstep_go()
+
+    def _on_reference(self, msg) -> None:
+        if self.lockstep.reference_seen(_seconds(msg.header.stamp)) and self._paused_since is None:
             self._lockstep_go()
 
     def _on_push(self, request, response):
@@ -282,6 +296,10 @@ class SimulatorNode(Node):
             self._set_paused(config.paused)
         self.config = config
         self.rig.config = config
+
+
+def _seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def _answer(response, error: str | None, done: str):
