@@ -8,8 +8,10 @@ import subprocess
 import yaml
 from pamplate_bringup.experiments import summary_markdown, summary_row
 from pamplate_bringup.report import write_report
-from ros_processes import executable, isolated_env, real_time_graph, start, stop, wait_for
+from ros_processes import executable, isolated_env, lockstep_timeout, start, stop, wait_for
 from test_report import synthetic_bag
+
+DURATION = 5.0  # [s] simulated, per scenario (lock-step)
 
 
 def test_summary_rows_take_the_headline_metrics(tmp_path):
@@ -37,10 +39,9 @@ def test_list_and_unknown_scenarios(tmp_path):
     assert unknown.returncode == 2 and "nosuch" in unknown.stderr
 
 
-@real_time_graph
 def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     scenarios = tmp_path / "batch.yaml"
-    scenarios.write_text(yaml.safe_dump({"defaults": {"duration": 7.0}, "scenarios": {
+    scenarios.write_text(yaml.safe_dump({"defaults": {"duration": DURATION}, "scenarios": {
         "placed": {"parameters": {"reference": {"trajectory": "center"}},
                    "events": [{"at": 0.5, "place_ball": {"x": 0.05, "y": 0.05}}]},
         "pushed": {"parameters": {"reference": {"trajectory": "center"}},
@@ -48,10 +49,11 @@ def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     }}))
     out = tmp_path / "out"
     log = tmp_path / "batch.log"
-    batch = start("pamplate_bringup", "experiments", "--file", str(scenarios), "--out", str(out),
+    batch = start("pamplate_bringup", "experiments", "--lockstep", "--file", str(scenarios), "--out", str(out),
                   env=isolated_env(ros_node.domain_id), log=log)
     try:
-        assert wait_for(lambda: batch.poll() is not None, timeout=240), log.read_text()[-3000:]
+        assert wait_for(lambda: batch.poll() is not None, timeout=2 * lockstep_timeout(DURATION, startup=30.0)), \
+            log.read_text()[-3000:]
     finally:
         code = stop(batch)
     assert code == 0, log.read_text()[-5000:]

@@ -131,7 +131,7 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
         assert span > DURATION - 0.1
         assert fraction * rate * span <= len(times) <= 1.03 * rate * span + 1, (topic, len(times), span)
     assert "reference stale" not in " ".join(note.message for note in data.status_messages)
-    assert metrics["faults"]["controller"] == {} or "failsafe" not in str(metrics["faults"]["controller"])
+    assert metrics["faults"]["modes"]["failsafe"] == 0.0  # no sensor ever late, however busy the machine
     for topic in ("state/estimate", "/diagnostics"):
         assert len(data.receive_times[topic]) > 0, topic
     assert [e.name for e in data.events] == ["place_ball", "set_parameters"]

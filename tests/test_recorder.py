@@ -15,10 +15,12 @@ from pathlib import Path
 import pamplate_topics
 import pytest
 import yaml
+from builtin_interfaces.msg import Time
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from pamplate_bringup.bag_writer import EXPERIMENT_KEY, offered_qos, typestore_with
 from pamplate_bringup.recorder_node import type_name
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from ros_processes import isolated_env, share, start, stop, wait_for
 from rosbags.highlevel import AnyReader
@@ -52,11 +54,19 @@ def _message(topic, k: int, node):
     return msg
 
 
+def _deep(qos: QoSProfile, messages: int) -> QoSProfile:
+    """``qos`` keeping every message sent: a recorder that a busy machine delays loses none of a
+    reliable topic (the contract's 10-deep history drops the oldest unacknowledged ones)."""
+    return QoSProfile(history=qos.history, depth=max(qos.depth, messages), reliability=qos.reliability,
+                      durability=qos.durability)
+
+
 def _publish_all(node, seconds: float) -> dict[str, int]:
     """Publish every contract topic at its rate for ``seconds``; returns counts sent."""
-    publishers = {t.name: (t, node.create_publisher(t.type, t.name, t.qos)) for t in pamplate_topics.ALL}
+    publishers = {t.name: (t, node.create_publisher(t.type, t.name, _deep(t.qos, int(RATES[t.name] * seconds) + 1)))
+                  for t in pamplate_topics.ALL}
     recorded = lambda: all(p.get_subscription_count() > 0 for _, p in publishers.values())  # noqa: E731
-    assert wait_for(recorded, timeout=20, spin=node.spin_for), "the recorder never subscribed to every topic"
+    assert wait_for(recorded, timeout=60, spin=node.spin_for), "the recorder never subscribed to every topic"
     node.spin_for(0.3)
     sent = dict.fromkeys(publishers, 0)
     start_time = time.monotonic()
@@ -143,6 +153,39 @@ def test_recorded_bag_holds_every_topic_with_its_content_and_qos(ros_node, tmp_p
                 sequences.append(decoded.sequence)
     assert counts == {name: len(msgs) for name, msgs in received.items()}
     assert sequences == list(range(sent["valve_command"]))
+
+
+def test_on_simulated_time_the_bag_is_stamped_with_clock(ros_node, tmp_path):
+    """``use_sim_time``: the recorder subscribes before /clock runs and stores /clock's time."""
+    bag = tmp_path / "bag"
+    log = tmp_path / "recorder.log"
+    process = start("pamplate_bringup", "recorder", "--ros-args", "-p", f"output:={bag}", "-p", "use_sim_time:=true",
+                    "-p", "topics:=['valve_command']", env=isolated_env(ros_node.domain_id), log=log)
+    topic = pamplate_topics.VALVE_COMMAND
+    clock = ros_node.create_publisher(pamplate_topics.CLOCK.type, pamplate_topics.CLOCK.name, _deep(
+        pamplate_topics.CLOCK.qos, 200))
+    valves = ros_node.create_publisher(topic.type, topic.name, _deep(topic.qos, 200))
+    start_ns, step_ns = 1000 * 10**9, 5 * 10**6  # simulated time from 1000 s, 5 ms a step
+    try:
+        assert wait_for(lambda: valves.get_subscription_count() > 0, timeout=60, spin=ros_node.spin_for), \
+            log.read_text()  # before any /clock: the recorder's discovery runs on wall time
+        assert wait_for(lambda: clock.get_subscription_count() > 0, timeout=60, spin=ros_node.spin_for)
+        for k in range(200):
+            now = start_ns + k * step_ns
+            clock.publish(pamplate_topics.CLOCK.type(clock=Time(sec=now // 10**9, nanosec=now % 10**9)))
+            valves.publish(topic.type(sequence=k))
+            ros_node.spin_for(0.002)
+        ros_node.spin_for(0.5)
+    finally:
+        code = stop(process)
+    assert code == 0, log.read_text()
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        stamps = [t for _, t, _ in reader.messages()]
+    assert len(stamps) == 200
+    # /clock's time (the message of step k was received after /clock said k, or later),
+    # not the wall clock (about 1.8e18 ns).
+    assert start_ns <= stamps[0] and stamps[-1] <= start_ns + 199 * step_ns
+    assert stamps == sorted(stamps)
 
 
 def test_type_hashes_match_the_installed_interfaces():

@@ -3,14 +3,15 @@
 The recorder closes a chunk and flushes the file every ``chunk_period``; after a
 SIGKILL the MCAP file has no summary and there is no metadata.yaml. The mcap stream
 reader still reads every complete chunk, and ``recover`` turns the directory into a
-complete bag that rosbags reads.
+complete bag that rosbags reads. The test waits until what it sent is on disk (however
+long a busy machine takes) and then kills: how soon the flush comes is a wall-clock
+property, for bench/recorder_throughput.py.
 """
 
 from __future__ import annotations
 
 import os
 import signal
-import time
 
 import pamplate_topics
 import pytest
@@ -19,11 +20,14 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from pamplate_bringup.bag_writer import TRUNCATED_SUFFIX, recover
 from pamplate_bringup.report import write_report
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_processes import isolated_env, start, wait_for
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 CHUNK_PERIOD = 0.2  # [s]
+RELIABLE = ReliabilityPolicy.RELIABLE
+SENT, LAST = 400, 50  # valve commands sent before the flushed check, and after it
 
 
 def _sequences_in_stream(path) -> list[int]:
@@ -52,19 +56,25 @@ def test_bag_is_readable_after_sigkill(ros_node, tmp_path):
                     "-p", f"chunk_period:={CHUNK_PERIOD}", "-p", "topics:=['valve_command']",
                     env=isolated_env(ros_node.domain_id), log=tmp_path / "recorder.log")
     topic = pamplate_topics.VALVE_COMMAND
-    publisher = ros_node.create_publisher(topic.type, topic.name, topic.qos)
+    # History for every message: a recorder that a busy machine delays must not lose any.
+    publisher = ros_node.create_publisher(topic.type, topic.name, QoSProfile(depth=SENT + LAST, reliability=RELIABLE))
     try:
-        assert wait_for(lambda: publisher.get_subscription_count() > 0, timeout=20, spin=ros_node.spin_for), \
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, timeout=60, spin=ros_node.spin_for), \
             (tmp_path / "recorder.log").read_text()
-        sent_at = []
-        start_time = time.monotonic()
-        while time.monotonic() - start_time < 2.0:
-            msg = topic.type(sequence=len(sent_at), valve_x=5.0, valve_y=5.0)
-            publisher.publish(msg)
-            sent_at.append(time.monotonic())
-            ros_node.spin_for(0.005)
+
+        def publish(count: int) -> None:
+            for _ in range(count):
+                publisher.publish(topic.type(sequence=len(sent), valve_x=5.0, valve_y=5.0))
+                sent.append(len(sent))
+                ros_node.spin_for(0.005)
+
+        sent: list[int] = []
+        publish(SENT)
+        # Flushed while the recorder runs (every chunk_period): readable before any close.
+        flushed = lambda: set(sent) <= set(_sequences_in_stream(bag / "bag.mcap"))  # noqa: E731
+        assert wait_for(flushed, timeout=60, interval=CHUNK_PERIOD, spin=ros_node.spin_for)
+        publish(LAST)  # in the recorder's open chunk, or on their way, when it dies
         os.killpg(process.pid, signal.SIGKILL)
-        killed_at = time.monotonic()
         process.wait(timeout=10)
     finally:
         if process.poll() is None:
@@ -73,11 +83,8 @@ def test_bag_is_readable_after_sigkill(ros_node, tmp_path):
     assert process.returncode == -signal.SIGKILL
     assert not (bag / "metadata.yaml").exists()
 
-    # Everything sent more than two chunk periods before the kill was flushed.
-    must_have = [k for k, t in enumerate(sent_at) if t < killed_at - 2 * CHUNK_PERIOD - 0.1]
-    assert len(must_have) > 200
     streamed = _sequences_in_stream(bag / "bag.mcap")
-    assert set(must_have) <= set(streamed)
+    assert set(range(SENT)) <= set(streamed)
     assert streamed == sorted(streamed)
 
     with pytest.raises(Exception):  # noqa: B017 - rosbags refuses the unclosed bag, whatever its error
