@@ -28,11 +28,16 @@ DOMAINS = 101
 
 #: [wall s per simulated s] the slowest a lock-step graph (simulator ``lockstep``, the
 #: other nodes ``use_sim_time``) may run before a wait counts as hung: measured about
-#: 0.4 wall s per simulated s on an idle 2-core machine, up to 4 at load 12.
-SLOWEST_LOCKSTEP = 10.0
+#: 0.4 wall s per simulated s on an idle 2-core machine, 1 to 4 at load 12-20.
+SLOWEST_LOCKSTEP = 5.0
+#: [s] wall for the graph to come up: at load 20 on 2 cores one node's start-up (imports,
+#: the controller's design) took 40-60 s.
+STARTUP = 150.0
+#: The launcher's arguments for a lock-step run of the whole graph.
+LOCKSTEP_LAUNCH = ("--lockstep", "--startup-timeout", str(STARTUP))
 
 
-def lockstep_timeout(simulated: float, startup: float = 60.0) -> float:
+def lockstep_timeout(simulated: float, startup: float = STARTUP + 30.0) -> float:
     """[s] wall: how long a lock-step run of ``simulated`` seconds (after ``startup``) may take."""
     return SLOWEST_LOCKSTEP * simulated + startup
 

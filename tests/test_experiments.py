@@ -8,10 +8,11 @@ import subprocess
 import yaml
 from pamplate_bringup.experiments import summary_markdown, summary_row
 from pamplate_bringup.report import write_report
-from ros_processes import executable, isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import STARTUP, executable, isolated_env, start, stop, wait_for
 from test_report import synthetic_bag
 
-DURATION = 5.0  # [s] simulated, per scenario (lock-step)
+DURATION = 3.0  # [s] simulated, per scenario (lock-step)
+BATCH_TIMEOUT = 280.0  # [s] wall, two whole graphs one after the other: inside pytest-timeout's 300 s
 
 
 def test_summary_rows_take_the_headline_metrics(tmp_path):
@@ -49,10 +50,11 @@ def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     }}))
     out = tmp_path / "out"
     log = tmp_path / "batch.log"
-    batch = start("pamplate_bringup", "experiments", "--lockstep", "--file", str(scenarios), "--out", str(out),
+    batch = start("pamplate_bringup", "experiments", "--lockstep", "--startup-timeout", str(STARTUP),
+                  "--file", str(scenarios), "--out", str(out),
                   env=isolated_env(ros_node.domain_id), log=log)
     try:
-        assert wait_for(lambda: batch.poll() is not None, timeout=2 * lockstep_timeout(DURATION, startup=30.0)), \
+        assert wait_for(lambda: batch.poll() is not None, timeout=BATCH_TIMEOUT), \
             log.read_text()[-3000:]
     finally:
         code = stop(batch)

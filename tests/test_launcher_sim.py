@@ -26,7 +26,7 @@ import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
 from rclpy.parameter import Parameter
-from ros_processes import CONFIG, ROOT, alive, isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import CONFIG, LOCKSTEP_LAUNCH, ROOT, alive, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_bringup import analysis
 
@@ -83,7 +83,7 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     live = LiveRecorder(ros_node)
     run = tmp_path / "run"
     log = tmp_path / "launch.log"
-    launcher = start("pamplate_bringup", "launch", "--lockstep", "--scenario", "short_demo", "--experiments",
+    launcher = start("pamplate_bringup", "launch", *LOCKSTEP_LAUNCH, "--scenario", "short_demo", "--experiments",
                      str(_scenario_file(tmp_path)), "--record", str(run),
                      env=isolated_env(ros_node.domain_id), log=log)
     try:
@@ -108,28 +108,27 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     assert metrics["tracking"]["rms_error_m"] < 0.02
     assert "ball_off_plate" not in metrics["faults"]["controller"]
 
-    # Every topic at its configured rate, in simulated time. The simulator and the controller
-    # publish once per simulated period (the controller, in lock-step, answers every one);
-    # the counts are of messages the recorder received between the start and stop events,
-    # on its own /clock, which trails the simulator's by a varying few periods: 3 %. The
-    # reference node is not in the lock-step: its timer skips periods when its /clock lags
-    # (measured down to 85 % at load 10), which the controller bridges by extrapolating.
+    # Every topic at its configured rate, in simulated time (header stamps between the start
+    # and stop events). In lock-step the simulator and the controller publish once per
+    # simulated period, however busy the machine: 1 %. The reference node is waited for
+    # at most 0.1 s of wall time per set-point, so a starved one may fall behind: 5 %.
+    # (The recorder's receive times are its own /clock when each arrived: in bursts.)
     data, config = read_bag(run / "bag")
     assert yaml.safe_load(config)["nodes"]["simulator"]["params_files"]
     control_rate = _rate("controller.yaml", "controller", "rate")
     expected = {
-        "touchscreen": (_rate("simulator.yaml", "simulator", "touchscreen", "rate"), 0.97),
-        "imu": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.97),
-        "state/true": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.97),
-        "reference": (_rate("reference.yaml", "reference", "rate"), 0.5),
-        "valve_command": (control_rate, 0.97),
-        "controller/status": (control_rate, 0.97),
+        "touch": (_rate("simulator.yaml", "simulator", "touchscreen", "rate"), 0.99),
+        "imu": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.99),
+        "true": (_rate("simulator.yaml", "simulator", "imu", "rate"), 0.99),
+        "reference": (_rate("reference.yaml", "reference", "rate"), 0.95),
+        "valve": (control_rate, 0.99),
+        "status": (control_rate, 0.99),
     }
-    for topic, (rate, fraction) in expected.items():
-        times = data.receive_times[topic]
-        span = times[-1] - times[0]  # the launcher's start to stop events: the duration
-        assert span > DURATION - 0.1
-        assert fraction * rate * span <= len(times) <= 1.03 * rate * span + 1, (topic, len(times), span)
+    for kind, (rate, fraction) in expected.items():
+        stamps = data.series[kind].t
+        span = stamps[-1] - stamps[0]
+        assert span > DURATION - 0.05, (kind, span)
+        assert fraction * rate * span <= len(stamps) <= 1.01 * rate * span + 1, (kind, len(stamps), span)
     assert "reference stale" not in " ".join(note.message for note in data.status_messages)
     assert metrics["faults"]["modes"]["failsafe"] == 0.0  # no sensor ever late, however busy the machine
     for topic in ("state/estimate", "/diagnostics"):
@@ -147,10 +146,10 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
 
 def _start_graph(ros_node, tmp_path, *args):
     log = tmp_path / "launch.log"
-    launcher = start("pamplate_bringup", "launch", "--lockstep", *args, env=isolated_env(ros_node.domain_id),
+    launcher = start("pamplate_bringup", "launch", *LOCKSTEP_LAUNCH, *args, env=isolated_env(ros_node.domain_id),
                      log=log)
     up = wait_for(lambda: "[launch] graph is up" in log.read_text() or launcher.poll() is not None,
-                  timeout=lockstep_timeout(0.0, startup=120.0), spin=ros_node.spin_for)
+                  timeout=lockstep_timeout(0.0), spin=ros_node.spin_for)
     assert up and launcher.poll() is None, log.read_text()[-5000:]
     return launcher, log
 
@@ -195,7 +194,7 @@ def test_the_readme_demo_command(ros_node, tmp_path):
     """scripts/demo.sh, shortened: stabilized, then the circle; says where the bag and report are."""
     env = isolated_env(ros_node.domain_id, PAMPLATE_RUNS=str(tmp_path))
     duration = 11.0  # [s] simulated: the circle starts at 10 s
-    demo = subprocess.run([str(ROOT / "scripts" / "demo.sh"), "--lockstep", "--duration", str(duration)], env=env,
+    demo = subprocess.run([str(ROOT / "scripts" / "demo.sh"), *LOCKSTEP_LAUNCH, "--duration", str(duration)], env=env,
                           capture_output=True, text=True, timeout=lockstep_timeout(duration), start_new_session=True)
     assert demo.returncode == 0, demo.stdout[-5000:] + demo.stderr[-2000:]
     (run,) = tmp_path.glob("*-demo")

@@ -3,16 +3,22 @@
 The rule itself (pamplate_sim.lockstep, no ROS), then the simulator process with the
 test as its controller: simulated time stands still while the answer is missing, goes
 on with it, and a controller that stops answering is logged as a stall after
-``lockstep_timeout`` instead of being waited for forever or silently skipped.
+``lockstep_timeout`` instead of being waited for forever or silently skipped; and the
+whole loop, run twice with the same seed, once beside two CPU-bound processes, gives the
+same true states.
 """
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
 from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
-from ros_processes import isolated_env, start, stop, wait_for
+from rclpy.qos import QoSProfile
+from ros_processes import isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
 
@@ -160,3 +166,61 @@ def test_a_controller_that_stops_answering_is_a_logged_stall(ros_node, tmp_path)
     text = log.read_text()
     assert "lock-step stall 1 at t = 0.050 s: no valve command stamped t = 0.050 s within 0.5 s (wall)" in text
     assert "use_sim_time" in text
+
+
+class TrueState:
+    """The simulator's true state by stamp, as the test receives it."""
+
+    def __init__(self, node):
+        self.by_stamp: dict[int, tuple[float, ...]] = {}
+        qos = topics.STATE_TRUE.qos
+        self.subscription = node.create_subscription(
+            topics.STATE_TRUE.type, topics.STATE_TRUE.name, self._on_state,
+            QoSProfile(depth=1000, reliability=qos.reliability, durability=qos.durability))
+
+    def _on_state(self, msg) -> None:
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        self.by_stamp[stamp] = (msg.x, msg.y, msg.theta_x, msg.theta_y, msg.dp_x, msg.dp_y)
+
+    @property
+    def latest(self) -> float:
+        return max(self.by_stamp, default=0) * 1e-9
+
+
+def _closed_loop(ros_node, tmp_path, name: str, simulated: float) -> dict[int, tuple[float, ...]]:
+    """The true states of a lock-step run (ball 50 mm off centre, seeded noise) of ``simulated`` s."""
+    env = isolated_env(ros_node.domain_id)
+    state = TrueState(ros_node)
+    logs = {node: tmp_path / f"{name}-{node}.log" for node in ("controller", "reference", "simulator")}
+    processes = [start("pamplate_control", node, "--ros-args", "-p", "use_sim_time:=true", env=env, log=logs[node])
+                 for node in ("controller", "reference")]
+    processes.append(start("pamplate_sim", "simulator", "--ros-args", "-p", "lockstep:=true", "-p", "seed:=7",
+                           "-p", "initial_x:=0.05", env=env, log=logs["simulator"]))
+    try:
+        assert wait_for(lambda: state.latest >= simulated, lockstep_timeout(simulated), spin=ros_node.spin_for), \
+            logs["simulator"].read_text()
+    finally:
+        codes = [stop(p) for p in processes]
+        ros_node.destroy_subscription(state.subscription)  # the next run's states are not this one's
+    assert codes == [0, 0, 0]
+    assert "stall" not in logs["simulator"].read_text()
+    return state.by_stamp
+
+
+def test_a_busy_machine_makes_the_run_slower_not_different(ros_node, tmp_path):
+    """The same seeded run twice, once beside two CPU-bound processes: the same true states."""
+    simulated = 3.0  # [s]
+    quiet = _closed_loop(ros_node, tmp_path, "quiet", simulated)
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        busy = _closed_loop(ros_node, tmp_path, "busy", simulated)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    common = sorted(set(quiet) & set(busy))
+    expected = simulated * 200.0  # state/true at the IMU rate
+    assert len(common) > 0.8 * expected, (len(quiet), len(busy))  # the test's subscription may lose a few
+    assert [quiet[t] for t in common] == [busy[t] for t in common]
+    moved = [abs(quiet[t][0] - 0.05) for t in common]
+    assert max(moved) > 0.01  # the controller did bring the ball in: there was something to differ

@@ -81,6 +81,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, help="output directory (default: runs/<date-time>-experiments)")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--lockstep", action="store_true", help="each run in lock-step (launch --lockstep)")
+    p.add_argument("--startup-timeout", type=float, help="[s] passed to each launch")
     args = p.parse_args(argv)
     path = args.file or default_config_dir() / "experiments.yaml"
     try:
@@ -103,7 +104,8 @@ def main(argv=None) -> int:
     for name in names:
         print(f"[experiments] {name}: {scenarios[name].description}", flush=True)
         command = [str(executable("pamplate_bringup", "launch")), "--scenario", name, "--experiments",
-                   str(path), "--record", str(out / name), *(["--lockstep"] if args.lockstep else [])]
+                   str(path), "--record", str(out / name), *(["--lockstep"] if args.lockstep else []),
+                   *(["--startup-timeout", str(args.startup_timeout)] if args.startup_timeout else [])]
         process = subprocess.Popen(command)
         try:
             code = process.wait()

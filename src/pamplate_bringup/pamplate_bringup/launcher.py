@@ -198,8 +198,9 @@ class Launch:
             for name, command in self.commands().items():
                 self.supervisor.start(name, command, self.env)
                 # One at a time: on a small machine the controller's first seconds are not
-                # spent competing with the other nodes' start-up.
-                while runner.missing_nodes([name]) and not self.stop_requested:
+                # spent competing with the other nodes' start-up. In lock-step nothing can
+                # disturb the loop (simulated time waits for the controller): all at once.
+                while not self.sim_time and runner.missing_nodes([name]) and not self.stop_requested:
                     if time.monotonic() > deadline:
                         raise RunFailed(f"{name} did not appear on the graph within {self.startup_timeout:g} s")
                     self._wait(executor, 0.05)
