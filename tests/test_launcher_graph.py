@@ -177,3 +177,17 @@ def test_command_line_overrides_the_scenario():
     assert scenario.parameters["simulator"] == {"seed": 3}
     with pytest.raises(SystemExit):
         parser().parse_args(["--set", "no-colon"])
+
+
+def test_lockstep_puts_the_simulator_in_step_with_the_controller_and_the_rest_on_sim_time():
+    scenario = build_scenario(parser().parse_args(["--lockstep", "--record", "--set", "controller:rate=100.0"]), CONFIG)
+    assert scenario.parameters["simulator"] == {"lockstep": True, "lockstep_period": 0.01}
+    for node in ("reference", "controller", "recorder"):
+        assert scenario.parameters[node]["use_sim_time"] is True, node
+    rate = yaml.safe_load((CONFIG / "controller.yaml").read_text())["controller"]["ros__parameters"]["rate"]
+    default = build_scenario(parser().parse_args(["--lockstep"]), CONFIG)
+    assert default.parameters["simulator"]["lockstep_period"] == pytest.approx(1.0 / rate)
+    assert "recorder" not in default.parameters  # not recording: no recorder in the graph
+    graph.nodes("sim", parameters=default.parameters)  # every node it configures is in the graph
+    with pytest.raises(ScenarioError, match="needs the simulator"):
+        build_scenario(parser().parse_args(["--lockstep", "--hardware"]), CONFIG)
