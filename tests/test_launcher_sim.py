@@ -26,6 +26,7 @@ import yaml
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.experiment_data import ExperimentBuilder
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from ros_processes import CONFIG, LOCKSTEP_LAUNCH, ROOT, alive, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_bringup import analysis
@@ -71,9 +72,9 @@ class LiveRecorder:
         self.builder = ExperimentBuilder()
         node.set_parameters([Parameter("use_sim_time", value=True)])  # received at /clock, as the recorder
         self.clock = node.get_clock()
-        for topic in self.TOPICS:
-            node.create_subscription(topic.type, topic.name, self._callback(node.resolve_topic_name(topic.name)),
-                                     topic.qos)
+        for topic in self.TOPICS:  # a history for the whole run: a test process a busy machine delays loses none
+            qos = QoSProfile(depth=10_000, reliability=topic.qos.reliability, durability=topic.qos.durability)
+            node.create_subscription(topic.type, topic.name, self._callback(node.resolve_topic_name(topic.name)), qos)
 
     def _callback(self, name):
         return lambda msg: self.builder.add(name, msg, self.clock.now().nanoseconds)
