@@ -160,7 +160,7 @@ def test_a_dying_node_stops_the_rest_and_is_named(ros_node, tmp_path):
     try:
         pids = _pids(log.read_text())
         os.kill(pids["controller"], signal.SIGKILL)
-        assert wait_for(lambda: launcher.poll() is not None, timeout=60), log.read_text()[-3000:]
+        assert wait_for(lambda: launcher.poll() is not None, timeout=lockstep_timeout(0.0)), log.read_text()[-3000:]
     finally:
         stop(launcher)
     text = log.read_text()
@@ -177,7 +177,7 @@ def test_a_signal_mid_run_stops_in_order_and_closes_the_bag(ros_node, tmp_path, 
     time.sleep(2.0)
     os.killpg(launcher.pid, signum)
     try:
-        launcher.wait(timeout=60)
+        launcher.wait(timeout=lockstep_timeout(0.0))  # the report's figures: minutes at load 20
     finally:
         code = stop(launcher)
     text = log.read_text()

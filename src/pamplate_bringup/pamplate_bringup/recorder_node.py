@@ -27,8 +27,11 @@ from rosbags.rosbag2 import WriterError
 from pamplate_bringup.bag_writer import EXPERIMENT_FILE, EXPERIMENT_KEY, BagWriter, offered_qos, typestore_with
 from pamplate_bringup.experiment_config import runs_dir
 
-#: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
-QUEUE_DEPTH = 200
+#: Messages a subscription may queue while the recorder is busy (200 Hz for 60 s). The DDS
+#: thread keeps taking them even while the recorder's Python lags: with 200 (1 s), a
+#: lock-step run at load 20, which the simulator runs as fast as the controller answers,
+#: lost half of every 200 Hz topic (bench/recorder_throughput.py measures the rate).
+QUEUE_DEPTH = 12_000
 DISCOVERY_PERIOD = 0.1  # [s]
 
 
