@@ -259,7 +259,9 @@ class Launch:
         duration = self.scenario.duration
         while not self.stop_requested:
             elapsed = now() - start
-            if duration is not None and elapsed >= duration:
+            # Events first: on /clock a busy launcher may see time jump past an event and the
+            # end at once; an event is due before the end, so it still happens (late, and said).
+            if duration is not None and elapsed >= duration and not events:
                 self.supervisor.say(f"{duration:g} s done")
                 return
             while events and events[0].at <= elapsed:
