@@ -13,12 +13,15 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
 from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile
-from ros_processes import isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import STARTUP, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
 
@@ -195,8 +198,16 @@ def _closed_loop(ros_node, tmp_path, name: str, simulated: float) -> dict[int, t
     processes = [start("pamplate_control", node, "--ros-args", "-p", "use_sim_time:=true", env=env, log=logs[node])
                  for node in ("controller", "reference")]
     processes.append(start("pamplate_sim", "simulator", "--ros-args", "-p", "lockstep:=true", "-p", "seed:=7",
-                           "-p", "initial_x:=0.05", env=env, log=logs["simulator"]))
+                           "-p", "initial_x:=0.05", "-p", "paused:=true", env=env, log=logs["simulator"]))
     try:
+        # Resumed once the test sees every publisher (discovery took 10 s and more at load 20).
+        seen = lambda: all(ros_node.count_publishers(t) for t in ("/state/true", "/valve_command", "/reference"))  # noqa: E731
+        assert wait_for(seen, STARTUP, spin=ros_node.spin_for)
+        ros_node.spin_for(1.0)  # the endpoints match
+        client = AsyncParameterClient(ros_node, "simulator")
+        assert client.wait_for_services(STARTUP)
+        resumed = client.set_parameters([Parameter("paused", value=False)])
+        assert wait_for(resumed.done, 60, spin=ros_node.spin_for) and resumed.result().results[0].successful
         assert wait_for(lambda: state.latest >= simulated, lockstep_timeout(simulated), spin=ros_node.spin_for), \
             logs["simulator"].read_text()
     finally:
@@ -220,7 +231,8 @@ def test_a_busy_machine_makes_the_run_slower_not_different(ros_node, tmp_path):
             hog.wait()
     common = sorted(set(quiet) & set(busy))
     expected = simulated * 200.0  # state/true at the IMU rate
-    assert len(common) > 0.8 * expected, (len(quiet), len(busy))  # the test's subscription may lose a few
-    assert [quiet[t] for t in common] == [busy[t] for t in common]
+    assert len(common) > 0.8 * expected, (len(quiet), len(busy))
+    differences = np.abs(np.array([quiet[t] for t in common]) - np.array([busy[t] for t in common]))
+    assert differences.max() == 0.0, f"first at t = {common[int(np.argmax(differences.max(axis=1) > 0))] * 1e-9} s"
     moved = [abs(quiet[t][0] - 0.05) for t in common]
     assert max(moved) > 0.01  # the controller did bring the ball in: there was something to differ
