@@ -82,10 +82,13 @@ def graph(ros_node, tmp_path):
             "seed:=7",
             "-p",
             "lockstep:=true",
+            "-p",
+            "realtime_priority:=0",
             env=env,
             log=logs["simulator"],
         ),
-        start("pamplate_control", "controller", *SIM_TIME, env=env, log=logs["controller"]),
+        start("pamplate_control", "controller", *SIM_TIME, "-p", "realtime_priority:=0", env=env,
+              log=logs["controller"]),
         start("pamplate_control", "reference", *SIM_TIME, env=env, log=logs["reference"]),
     ]
     try:

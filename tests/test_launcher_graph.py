@@ -181,7 +181,8 @@ def test_command_line_overrides_the_scenario():
 
 def test_lockstep_puts_the_simulator_in_step_with_the_controller_and_the_rest_on_sim_time():
     scenario = build_scenario(parser().parse_args(["--lockstep", "--record", "--set", "controller:rate=100.0"]), CONFIG)
-    assert scenario.parameters["simulator"] == {"lockstep": True, "lockstep_period": 0.01}
+    assert scenario.parameters["simulator"] == {"lockstep": True, "lockstep_period": 0.01, "realtime_priority": 0}
+    assert scenario.parameters["controller"]["realtime_priority"] == 0
     for node in ("reference", "controller", "recorder"):
         assert scenario.parameters[node]["use_sim_time"] is True, node
     rate = yaml.safe_load((CONFIG / "controller.yaml").read_text())["controller"]["ros__parameters"]["rate"]

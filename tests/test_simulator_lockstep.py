@@ -195,9 +195,12 @@ def _closed_loop(ros_node, tmp_path, name: str, simulated: float) -> dict[int, t
     env = isolated_env(ros_node.domain_id)
     state = TrueState(ros_node)
     logs = {node: tmp_path / f"{name}-{node}.log" for node in ("controller", "reference", "simulator")}
-    processes = [start("pamplate_control", node, "--ros-args", "-p", "use_sim_time:=true", env=env, log=logs[node])
-                 for node in ("controller", "reference")]
-    processes.append(start("pamplate_sim", "simulator", "--ros-args", "-p", "lockstep:=true", "-p", "seed:=7",
+    normal = ("-p", "realtime_priority:=0")  # as launch --lockstep: SCHED_FIFO let the pair outrun the test
+    processes = [start("pamplate_control", "controller", "--ros-args", "-p", "use_sim_time:=true", *normal, env=env,
+                       log=logs["controller"]),
+                 start("pamplate_control", "reference", "--ros-args", "-p", "use_sim_time:=true", env=env,
+                       log=logs["reference"])]
+    processes.append(start("pamplate_sim", "simulator", "--ros-args", "-p", "lockstep:=true", "-p", "seed:=7", *normal,
                            "-p", "initial_x:=0.05", "-p", "paused:=true", env=env, log=logs["simulator"]))
     try:
         # Resumed once the test sees every publisher (discovery took 10 s and more at load 20).

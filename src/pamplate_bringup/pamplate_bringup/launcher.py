@@ -42,6 +42,7 @@ SIM_LOCKSTEP = "lockstep"
 SIM_LOCKSTEP_PERIOD = "lockstep_period"
 CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
 USE_SIM_TIME = "use_sim_time"
+REALTIME_PRIORITY = "realtime_priority"
 POLL = 0.02              # [s]
 
 
@@ -131,6 +132,10 @@ def lockstep_parameters(parameters: dict, config_dir: Path, record: bool) -> dic
         raise ScenarioError(f"--lockstep: the controller's {CONTROLLER_RATE} must be > 0 Hz, got {rate!r}")
     parameters = {node: dict(values) for node, values in parameters.items()}
     parameters.setdefault(SIMULATOR, {}).update({SIM_LOCKSTEP: True, SIM_LOCKSTEP_PERIOD: 1.0 / rate})
+    # Normal scheduling: under SCHED_FIFO the pair ran ahead of every other node on a busy
+    # machine (the recorder lost half the messages, the launcher's clock lagged 2 s).
+    for node in (SIMULATOR, "controller"):
+        parameters.setdefault(node, {})[REALTIME_PRIORITY] = 0
     for node in ("reference", "controller", *(("recorder",) if record else ())):
         parameters.setdefault(node, {})[USE_SIM_TIME] = True
     return parameters
