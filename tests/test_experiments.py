@@ -33,10 +33,10 @@ def test_summary_rows_take_the_headline_metrics(tmp_path):
 
 def test_list_and_unknown_scenarios(tmp_path):
     exe = str(executable("pamplate_bringup", "experiments"))
-    listed = subprocess.run([exe, "--list"], capture_output=True, text=True, timeout=60)
+    listed = subprocess.run([exe, "--list"], capture_output=True, text=True, timeout=STARTUP)
     assert listed.returncode == 0
     assert "demo" in listed.stdout and "heavy_ball" in listed.stdout
-    unknown = subprocess.run([exe, "--only", "nosuch"], capture_output=True, text=True, timeout=60)
+    unknown = subprocess.run([exe, "--only", "nosuch"], capture_output=True, text=True, timeout=STARTUP)
     assert unknown.returncode == 2 and "nosuch" in unknown.stderr
 
 
