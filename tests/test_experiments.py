@@ -8,8 +8,11 @@ import subprocess
 import yaml
 from pamplate_bringup.experiments import summary_markdown, summary_row
 from pamplate_bringup.report import write_report
-from ros_processes import executable, isolated_env, real_time_graph, start, stop, wait_for
+from ros_processes import STARTUP, executable, isolated_env, start, stop, wait_for
 from test_report import synthetic_bag
+
+DURATION = 3.0  # [s] simulated, per scenario (lock-step)
+BATCH_TIMEOUT = 280.0  # [s] wall, two whole graphs one after the other: inside pytest-timeout's 300 s
 
 
 def test_summary_rows_take_the_headline_metrics(tmp_path):
@@ -30,17 +33,16 @@ def test_summary_rows_take_the_headline_metrics(tmp_path):
 
 def test_list_and_unknown_scenarios(tmp_path):
     exe = str(executable("pamplate_bringup", "experiments"))
-    listed = subprocess.run([exe, "--list"], capture_output=True, text=True, timeout=60)
+    listed = subprocess.run([exe, "--list"], capture_output=True, text=True, timeout=STARTUP)
     assert listed.returncode == 0
     assert "demo" in listed.stdout and "heavy_ball" in listed.stdout
-    unknown = subprocess.run([exe, "--only", "nosuch"], capture_output=True, text=True, timeout=60)
+    unknown = subprocess.run([exe, "--only", "nosuch"], capture_output=True, text=True, timeout=STARTUP)
     assert unknown.returncode == 2 and "nosuch" in unknown.stderr
 
 
-@real_time_graph
 def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     scenarios = tmp_path / "batch.yaml"
-    scenarios.write_text(yaml.safe_dump({"defaults": {"duration": 7.0}, "scenarios": {
+    scenarios.write_text(yaml.safe_dump({"defaults": {"duration": DURATION}, "scenarios": {
         "placed": {"parameters": {"reference": {"trajectory": "center"}},
                    "events": [{"at": 0.5, "place_ball": {"x": 0.05, "y": 0.05}}]},
         "pushed": {"parameters": {"reference": {"trajectory": "center"}},
@@ -48,10 +50,12 @@ def test_batch_runs_every_scenario_and_writes_the_summary(ros_node, tmp_path):
     }}))
     out = tmp_path / "out"
     log = tmp_path / "batch.log"
-    batch = start("pamplate_bringup", "experiments", "--file", str(scenarios), "--out", str(out),
+    batch = start("pamplate_bringup", "experiments", "--lockstep", "--startup-timeout", str(STARTUP),
+                  "--file", str(scenarios), "--out", str(out),
                   env=isolated_env(ros_node.domain_id), log=log)
     try:
-        assert wait_for(lambda: batch.poll() is not None, timeout=240), log.read_text()[-3000:]
+        assert wait_for(lambda: batch.poll() is not None, timeout=BATCH_TIMEOUT), \
+            log.read_text()[-3000:]
     finally:
         code = stop(batch)
     assert code == 0, log.read_text()[-5000:]

@@ -1,6 +1,7 @@
 """The recorder node: every topic of the experiment into one rosbag2 bag (MCAP).
 
-Like ``ros2 bag record``, it subscribes to a topic once a publisher appears, with a
+Messages are stored at the node's clock when received: with ``use_sim_time`` (``launch
+--lockstep``), simulated time. Like ``ros2 bag record``, it subscribes to a topic once a publisher appears, with a
 QoS compatible with every publisher's offer, and stores the offered profiles in the
 bag so that ``ros2 bag play`` can offer them again. Messages stay CDR bytes (raw
 subscriptions); nothing is decoded.
@@ -22,6 +23,7 @@ from pamplate_runtime.config import Range
 from pamplate_runtime.node_runtime import run
 from pamplate_runtime.parameters import declare
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
@@ -36,8 +38,11 @@ from pamplate_bringup.bag_writer import (
 )
 from pamplate_bringup.experiment_config import runs_dir
 
-#: Messages a subscription may queue while the recorder is busy (200 Hz for 1 s).
-QUEUE_DEPTH = 200
+#: Messages a subscription may queue while the recorder is busy (200 Hz for 60 s). The DDS
+#: thread keeps taking them even while the recorder's Python lags: with 200 (1 s), a
+#: lock-step run at load 20, which the simulator runs as fast as the controller answers,
+#: lost half of every 200 Hz topic (bench/recorder_throughput.py measures the rate).
+QUEUE_DEPTH = 12_000
 DISCOVERY_PERIOD = 0.1  # [s]
 CHUNK_PERIOD = Range(0.01, 60.0)  # [s] a flush per chunk: more often costs CPU, less often risks more
 #: Exit code of a recorder that had to stop recording (disk full, I/O error).
@@ -92,8 +97,11 @@ class Recorder(Node):
         self.counts: dict[str, int] = {}
         self.failure: OSError | None = None
         self.started = time.monotonic()
-        self.create_timer(DISCOVERY_PERIOD, self._discover)
-        self.create_timer(chunk_period, self._flush)
+        # Wall-clock timers: on simulated time (use_sim_time) the recorder must subscribe
+        # before /clock runs, and a kill -9 may lose chunk_period of wall time, not of /clock.
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DISCOVERY_PERIOD, self._discover, clock=wall)
+        self.create_timer(chunk_period, self._flush, clock=wall)
         self.get_logger().info(f"recording {len(self.wanted)} topics to {self.path}")
 
     def _experiment_text(self, path: str) -> str:

@@ -8,6 +8,9 @@ A callback catches up at most ``MAX_CATCH_UP``: slower than real time, real time
 Any other factor publishes ``/clock`` and stamps with simulated time; 0 runs as fast
 as possible: ``main`` alternates one step to the next sample instant (publishing
 ``/clock`` there: X and IMU at k/200 s, Y 1 ms later) with one executor poll.
+Lock-step (``lockstep: true``, :mod:`pamplate_sim.lockstep`): one control period at a
+time, each once the controller's command for it arrived; a wall timer only starts the
+run and notices a controller that does not answer.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
 from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
 from pamplate_sim.plant import STATE_NAMES
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -40,6 +44,10 @@ POLL_PERIOD = 1e-3
 #: (a starved CPU, a tiny integration_step) otherwise takes ever longer callbacks that
 #: never return to the spin loop: no signal handled, no CPU budget checked.
 MAX_CATCH_UP = 0.05
+#: Wall period of the lock-step timer [s]: starts the run, checks the wait, repeats ``/clock``.
+LOCKSTEP_POLL = 0.02
+#: [s] wall: a lock-step wait this long repeats ``/clock`` (a controller that joined late missed it).
+CLOCK_REPEAT = 0.1
 
 
 class SimulatorNode(Node):
@@ -89,10 +97,19 @@ class SimulatorNode(Node):
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
         self._publish_blocked = BlockedTime()  # a DDS lock held elsewhere stalls every sample
-        if not self.runs_flat_out:
+        self.lockstep = (
+            LockStep(self.config.lockstep_period, self.config.lockstep_timeout) if self.config.lockstep else None
+        )
+        if self.lockstep is not None:
+            self.create_timer(LOCKSTEP_POLL, self._on_lockstep_timer)
+            self.create_subscription(
+                topics.REFERENCE.type, topics.REFERENCE.name, self._on_reference, topics.REFERENCE.qos
+            )
+        elif not self.runs_flat_out:
             self.create_timer(POLL_PERIOD, self._on_timer)
         self.get_logger().info(
-            f"simulating at real_time_factor {self.config.real_time_factor}"
+            (f"simulating in lock-step with the controller every {self.config.lockstep_period:g} s"
+             if self.lockstep else f"simulating at real_time_factor {self.config.real_time_factor}")
             + (", publishing /clock" if self.clock_pub else "")
             + (", paused" if self.config.paused else "")
         )
@@ -124,6 +141,8 @@ class SimulatorNode(Node):
         elif not paused and self._paused_since is not None:
             self._stand_still(time.monotonic() - self._paused_since)
             self._paused_since = None
+            if self.lockstep is not None:
+                self.lockstep.restart_wait(time.monotonic())
         self.get_logger().info("paused" if paused else f"running from t = {self.rig.time:.3f} s")
 
     def _stamp(self, t: float) -> Time:
@@ -137,7 +156,40 @@ class SimulatorNode(Node):
     @property
     def runs_flat_out(self) -> bool:
         """As fast as possible: ``main`` calls :meth:`step` between executor polls."""
-        return self.config.real_time_factor == 0.0
+        return self.config.real_time_factor == 0.0 and not self.config.lockstep
+
+    def _on_lockstep_timer(self) -> None:
+        if self._paused_since is not None:
+            return
+        lock, wall = self.lockstep, time.monotonic()
+        found = lock.check(wall)
+        if found == NO_CONTROLLER:
+            self.get_logger().info(
+                f"lock-step: no controller yet (no valve command stamped t = {lock.time:.3f} s): "
+                "simulated time goes on with its first command"
+            )
+        elif found == STALL:
+            self.get_logger().warning(
+                f"lock-step stall {lock.stalls} at t = {lock.time:.3f} s: no valve command stamped t = "
+                f"{lock.time:.3f} s within {lock.timeout:g} s (wall); going on without it (the held command "
+                f"runs out, then neutral). Is the controller running, with use_sim_time and rate 1/{lock.period:g} s?"
+            )
+        elif found == REFERENCE_LATE:
+            self.get_logger().info(
+                f"lock-step: the reference set-point stamped t = {lock.reference_due_at:.3f} s later than "
+                f"{lock.reference_wait:g} s (wall); going on without it "
+                f"({lock.references_late} so far)",
+                throttle_duration_sec=10.0,
+            )
+        if lock.waiting:
+            if wall - lock.waiting_since > CLOCK_REPEAT:
+                self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))  # for a late joiner
+        else:
+            self._lockstep_go()
+
+    def _lockstep_go(self) -> None:
+        """The next control period: integrate to its end, publish, wait for the answer."""
+        self._advance(self.lockstep.next_boundary(time.monotonic()), integrate=True)
 
     def step(self) -> None:
         """Advance to the next sample instant (fast mode)."""
@@ -234,6 +286,9 @@ class SimulatorNode(Node):
             "publish_blocked_max_since_start [ms]": f"{self._publish_blocked.longest_ever * 1e3:.3f}",
             "behind_real_time_dropped [s]": f"{self._slipped:.3f}",
         }
+        if self.lockstep is not None:
+            values["lockstep_stalls"] = str(self.lockstep.stalls)
+            values["lockstep_references_late"] = str(self.lockstep.references_late)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
         self._diag_window = (rig.time, wall, self._touch_count, self._imu_count)
@@ -241,8 +296,14 @@ class SimulatorNode(Node):
     # Inputs ----------------------------------------------------------------------------
 
     def _on_command(self, msg) -> None:
+        if self.lockstep is not None:
+            self._on_lockstep_command(msg)
+            return
         if self.config.real_time_factor > 0 and self._paused_since is None:
             self._advance(self._wall_target(), integrate=True)  # the old command acted until now
+        self._take_command(msg)
+
+    def _take_command(self, msg) -> None:
         refusal = self.rig.receive(msg.valve_x, msg.valve_y, msg.sequence, to_ns(msg.header.stamp), self._now_ns())
         if refusal is not None:
             self.get_logger().warning(f"refused: {refusal.reason}; treated as missing", throttle_duration_sec=1.0)
@@ -250,6 +311,16 @@ class SimulatorNode(Node):
     def _now_ns(self) -> int:
         """Now on the clock the stamps use: simulated time with /clock, else this node's (wall) clock."""
         return to_ns(self._stamp(self.rig.time)) if self.clock_pub else self.get_clock().now().nanoseconds
+
+    def _on_lockstep_command(self, msg) -> None:
+        """Acts from the boundary the simulator waits at; the answer to it goes on."""
+        self._take_command(msg)
+        if self.lockstep.answer(_seconds(msg.header.stamp)) and self._paused_since is None:
+            self._lockstep_go()
+
+    def _on_reference(self, msg) -> None:
+        if self.lockstep.reference_seen(_seconds(msg.header.stamp)) and self._paused_since is None:
+            self._lockstep_go()
 
     def _on_push(self, request, response):
         return _answer(response, self.rig.push(request.dx, request.dy, request.dvx, request.dvy), "pushed")
@@ -265,6 +336,10 @@ class SimulatorNode(Node):
             self._set_paused(config.paused)
         self.config = config
         self.rig.config = config
+
+
+def _seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def _answer(response, error: str | None, done: str):
