@@ -46,3 +46,15 @@ controller:
       warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
       reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives
       position_jump: 0.02        # [m] a touchscreen jump this large restarts the estimator
+    # Transport delays designed for (docs/control.md, "Delays"): the law gets the state
+    # predicted to when its command acts, with the commands still in flight.
+    delay:
+      command: 0.0               # [s] period to valve (USB, driver, valve electronics)
+      sensor: 0.0                # [s] how much stamps lag the sample instants (driver: 0)
+    # Offset-free control (docs/control.md, "Disturbances"): constant disturbances learnt
+    # per axis as random walks, compensated in the reference and the feedforward.
+    disturbance:
+      level_drift: 0.1           # [rad/sqrt(s)] plate-level offset (angle the ball rests at)
+      input_drift: 0.1           # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
+      initial_level: 0.03        # [rad] std at the first start (1.7 deg)
+      initial_input: 0.2         # [V] std at the first start

@@ -19,11 +19,24 @@ from dataclasses import dataclass
 
 import numpy as np
 from pamplate_sim.batch import BatchPlant
+from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import PlantParams
 from pamplate_sim.sensors import ImuConfig, ImuModel, TouchscreenConfig, TouchscreenModel
 
 from pamplate_control.config import ControllerConfig, build_loop
 from pamplate_control.trajectories import Center, Trajectory
+
+
+@dataclass(frozen=True)
+class Delay:
+    """A transport delay [s]: ``base`` (a number or one per plant) plus uniform [0, ``jitter``)."""
+
+    base: float | np.ndarray = 0.0
+    jitter: float | np.ndarray = 0.0
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        jitter = np.broadcast_to(self.jitter, (n,))
+        return np.broadcast_to(self.base, (n,)) + (rng.random(n) * jitter if np.any(jitter) else 0.0)
 
 
 @dataclass(frozen=True)
@@ -39,6 +52,7 @@ class RigRun:
     modes: np.ndarray  # (K, N) int
     faults: np.ndarray  # (K, N) int
     left_plate: np.ndarray  # (N,) bool
+    touched_end_stop: np.ndarray  # (N,) bool, the plate met its mechanical limit
     compute_time: np.ndarray  # (K, N) [s] wall time of each ControlLoop.step
 
 
@@ -54,10 +68,11 @@ def run_rig(
     control_phase: float = 2e-3,
     disturb: Callable[[float, BatchPlant], None] | None = None,
     plant_params: Sequence[PlantParams] | None = None,
-    command_delay: float = 0.0,
-    sensor_delay: float = 0.0,
+    command_delay: float | Delay = 0.0,
+    sensor_delay: float | Delay = 0.0,
     stall: tuple[float, float] | None = None,
     command_timeout: float = 0.05,
+    effects: PlantEffects | None = None,
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
@@ -78,37 +93,48 @@ def run_rig(
     trajectory = Center() if trajectory is None else trajectory
     trajectories = [trajectory] * n if isinstance(trajectory, Trajectory) else list(trajectory)
     rng = np.random.default_rng(seed)
-    plant = BatchPlant(params if plant_params is None else plant_params, x0)
-    screen, gyro = TouchscreenModel(touchscreen, params, rng, n), ImuModel(imu, params, rng, n)
+    plant = BatchPlant(params if plant_params is None else plant_params, x0, effects=effects)
+    bow, scale = (0.0, 0.0) if effects is None else (effects.touch_nonlinearity, effects.gyro_scale)
+    screen = TouchscreenModel(touchscreen, params, rng, n, nonlinearity=bow)
+    gyro = ImuModel(imu, params, rng, n, gyro_scale=scale)
+    command_delay, sensor_delay = (d if isinstance(d, Delay) else Delay(d) for d in (command_delay, sensor_delay))
     loops = [build_loop(params, config) for _ in range(n)]
     neutral = np.full((n, 2), params.valve_neutral_voltage)
     u = neutral.copy()
-    commanded_at = 0.0  # [s] when the command in u arrived
+    commanded_at = np.zeros(n)  # [s] when the command in u arrived
+    sent_at = np.full(n, -np.inf)  # [s] the control step of the command in u
     screen_period, imu_period = 1.0 / touchscreen.rate, 1.0 / imu.rate
     next_x, next_imu, next_control = 0.0, 0.0, control_phase
     in_flight: list[tuple[float, int, Callable[[], None]]] = []  # heap: (time, order, delivery)
     order = itertools.count()
 
-    def deliver(t_now: float, delay: float, action: Callable[[], None]) -> None:
-        if stall is not None and stall[0] <= t_now + delay < stall[0] + stall[1]:
-            delay = stall[0] + stall[1] - t_now
-        if delay > 0:
-            heapq.heappush(in_flight, (t_now + delay, next(order), action))
-        else:
-            action()
+    def deliver(t_now: float, delay: Delay, action: Callable[[np.ndarray], None]) -> None:
+        """``action(plants)`` once each plant's drawn delay has passed (all together if equal)."""
+        arrival = t_now + delay.draw(rng, n)
+        if stall is not None:
+            stalled = (stall[0] <= arrival) & (arrival < stall[0] + stall[1])
+            arrival = np.where(stalled, stall[0] + stall[1], arrival)
+        for when in np.unique(arrival):
+            plants = np.flatnonzero(arrival == when)
+            if when > t_now:
+                heapq.heappush(in_flight, (when, next(order), functools.partial(action, plants)))
+            else:
+                action(plants)
 
-    def apply(command: np.ndarray) -> None:
-        nonlocal commanded_at
-        u[...] = command
-        commanded_at = plant.t
+    def apply(step: float, command: np.ndarray, plants: np.ndarray) -> None:
+        newer = plants[sent_at[plants] < step]
+        u[newer], commanded_at[newer], sent_at[newer] = command[newer], plant.t, step
 
-    def feed_touch(x_time, y_time, reading):
-        for i, loop in enumerate(loops):
-            loop.touchscreen(x_time, y_time, bool(reading.touching[i]), reading.x[i], reading.y[i])
+    def feed_touch(x_time, y_time, reading, plants):
+        for i in plants:
+            loops[i].touchscreen(x_time, y_time, bool(reading.touching[i]), reading.x[i], reading.y[i])
 
-    def feed_imu(t_sample, reading):
-        for i, loop in enumerate(loops):
-            loop.imu(t_sample, reading.gyro[i], reading.accel[i])
+    def feed_imu(t_sample, reading, plants):
+        for i in plants:
+            loops[i].imu(t_sample, reading.gyro[i], reading.accel[i])
+
+    def held() -> np.ndarray:
+        return np.where((plant.t < commanded_at + command_timeout)[:, None], u, neutral)
 
     pending_x: tuple[float, np.ndarray] | None = None
     last_imu: float | None = None
@@ -121,9 +147,9 @@ def run_rig(
         if t > end:
             break
         expiry = commanded_at + command_timeout
-        if plant.t < expiry < t:
-            plant.advance(u, expiry - plant.t)
-        plant.advance(u if plant.t < expiry else neutral, max(0.0, t - plant.t))
+        for cut in np.unique(expiry[(plant.t < expiry) & (expiry < t)]):
+            plant.advance(held(), cut - plant.t)
+        plant.advance(held(), max(0.0, t - plant.t))
         if t == next_delivery:
             heapq.heappop(in_flight)[2]()
         elif t == next_x:
@@ -134,7 +160,7 @@ def run_rig(
             deliver(t, sensor_delay, functools.partial(feed_touch, pending_x[0], t, reading))
             pending_x = None
         elif t == next_imu:
-            reading = gyro.sample(plant.state.copy(), plant.state_derivative(u), t - (last_imu or t))
+            reading = gyro.sample(plant.state.copy(), plant.state_derivative(held()), t - (last_imu or t))
             deliver(t, sensor_delay, functools.partial(feed_imu, t, reading))
             last_imu = t
             next_imu += imu_period
@@ -156,7 +182,7 @@ def run_rig(
                 row["m"].append(command.mode)
                 row["f"].append(command.faults)
             row["s"] = plant.state.copy()
-            deliver(t, command_delay, functools.partial(apply, commanded))
+            deliver(t, command_delay, functools.partial(apply, t, commanded))
             log["t"].append(t)
             for k, v in row.items():
                 log[k].append(np.array(v))
@@ -171,5 +197,6 @@ def run_rig(
         modes=np.array(log["m"]),
         faults=np.array(log["f"]),
         left_plate=plant.left_plate.copy(),
+        touched_end_stop=plant.touched_end_stop.copy(),
         compute_time=np.array(log["c"]),
     )

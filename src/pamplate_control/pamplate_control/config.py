@@ -18,15 +18,21 @@ import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 
-from pamplate_control.control_loop import ControlLoop
-from pamplate_control.estimator import EstimatorConfig, KalmanEstimator
+from pamplate_control.control_loop import ControlLoop, LoopDelays
+from pamplate_control.estimator import DisturbanceConfig, EstimatorConfig, KalmanEstimator
 from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.law import ControlLaw, LqrLaw
 from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
 
 #: Parameter groups made of one dataclass each: prefix -> class.
-GROUPS = {"bryson": BrysonLimits, "estimator": EstimatorConfig, "failsafe": FailsafeConfig}
+GROUPS = {
+    "bryson": BrysonLimits,
+    "estimator": EstimatorConfig,
+    "failsafe": FailsafeConfig,
+    "delay": LoopDelays,
+    "disturbance": DisturbanceConfig,
+}
 
 #: The other parameters: name -> (unit, description).
 SCALARS = {
@@ -61,6 +67,8 @@ class ControllerConfig:
     bryson: BrysonLimits
     estimator: EstimatorConfig
     failsafe: FailsafeConfig
+    delay: LoopDelays
+    disturbance: DisturbanceConfig
     q: np.ndarray | None = None  # explicit weights, None: Bryson's rule
     r: np.ndarray | None = None
 
@@ -153,10 +161,11 @@ def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
     law = build_law(params, config)
     lqr = law.design
     f = config.failsafe
-    max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay
-    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age)
+    max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay + config.delay.sensor
+    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age, config.disturbance)
     try:
         estimator.steady_state(config.period, tuple(estimator.rows))
     except (ValueError, np.linalg.LinAlgError) as error:
         raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
-    return ControlLoop(params, law, estimator, feedforward_from_model(lqr.a, lqr.b), f, config.feedforward)
+    feedforward = feedforward_from_model(lqr.a, lqr.b)
+    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay)

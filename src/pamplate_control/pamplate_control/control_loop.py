@@ -6,6 +6,15 @@ closed-loop tests and the benchmark drive the very same object against the batch
 simulator. The law (:mod:`pamplate_control.law`: LQR, u = u_ff - K (x_hat - x_ref), or
 MPC) gives the voltage off neutral; the loop adds the neutral voltage and clips it to
 the valve range. The applied (clipped) voltage drives the estimator's prediction.
+
+Known delays (:class:`LoopDelays`) are part of the design: a command acts
+``delay.command`` after its period, so the estimator is driven by the commands that
+were really acting (each one from its period plus the delay), and the law gets the
+state predicted to the instant its command takes effect, with the commands already
+sent and still in flight (a Smith-type predictor on the estimator's model), and the
+reference at that instant. Sample stamps that lag their instant by ``delay.sensor``
+are moved back by it. The estimator's learnt disturbances enter the law as shifts of
+its reference state and feedforward (offset-free control).
 """
 
 from __future__ import annotations
@@ -15,6 +24,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from pamplate_runtime.config import documented
 from pamplate_sim.plant import PlantParams
 
 from pamplate_control import failsafe
@@ -38,6 +48,23 @@ _row, _column = np.indices((ORDER + 1, ORDER + 1))
 _TAYLOR_ORDER = np.maximum(_column - _row, 0)
 _TAYLOR_FACTORIAL = np.array([[math.factorial(n) for n in row] for row in _TAYLOR_ORDER], dtype=float)
 _TAYLOR_UPPER = (_column >= _row).astype(float)
+
+
+#: [s] longest delay accepted (the command history holds 64 periods).
+MAX_DELAY = 0.1
+
+
+@dataclass(frozen=True)
+class LoopDelays:
+    """Transport delays the loop designs for (controller.yaml ``delay.*``)."""
+
+    command: float = documented("s", "from a period to its command acting on the valves (USB, driver, valve)")
+    sensor: float = documented("s", "how much a sample's stamp lags its instant (0: stamps are sample instants)")
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and 0 <= value <= MAX_DELAY):
+                raise ValueError(f"delay.{name} must be in [0, {MAX_DELAY}] s, got {value}")
 
 
 @dataclass
@@ -70,9 +97,10 @@ class ControlLoop:
         feedforward: Feedforward,
         config: failsafe.FailsafeConfig,
         use_feedforward: bool = True,
+        delays: LoopDelays = LoopDelays(0.0, 0.0),
     ):
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
-        self.config, self.use_feedforward = config, use_feedforward
+        self.config, self.use_feedforward, self.delays = config, use_feedforward, delays
         self._touch, self._imu = _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
@@ -90,7 +118,8 @@ class ControlLoop:
         self._touch.last_stamp = max(x_stamp, y_stamp)
         self._touch.finite = not touching or (math.isfinite(x) and math.isfinite(y))
         if touching and self._touch.finite:
-            self._touch.pending += [(x_stamp, "touch_x", x), (y_stamp, "touch_y", y)]
+            lag = self.delays.sensor
+            self._touch.pending += [(x_stamp - lag, "touch_x", x), (y_stamp - lag, "touch_y", y)]
 
     def imu(self, stamp: float, gyro, accel) -> None:
         """``gyro`` [rad/s] and ``accel`` [m/s^2]: (x, y, z) in the IMU frame (REP-103)."""
@@ -99,7 +128,7 @@ class ControlLoop:
         self._imu.finite = all(math.isfinite(v) for v in (*gyro, *accel))
         if self._imu.finite:
             # The sensor's low-pass filter shows the plate as it was about imu_delay earlier.
-            seen = stamp - self.estimator.config.imu_delay
+            seen = stamp - self.estimator.config.imu_delay - self.delays.sensor
             self._imu.pending += [(seen, name, value) for name, value in values]
 
     def reference(self, stamp: float, derivatives: np.ndarray) -> None:
@@ -139,7 +168,7 @@ class ControlLoop:
         if self._running_since is None:
             self._running_since, self._restart_reason = now, "estimator settling"
         else:
-            self.estimator.predict(dt, self._applied)
+            self._predict(now - dt, now)
         jump = self._fuse(now)
         if jump is not None:
             self._running_since, self._restart_reason = now, jump
@@ -148,11 +177,14 @@ class ControlLoop:
         bad, reasons = failsafe.estimate_faults(estimate, self.params.plate_width / 2, self.params.plate_length / 2)
         if bad:
             return self._neutral(now, bad, reasons)
-        x_ref, u_ff = self._reference_state(derivatives)
+        acting = now + self.delays.command  # when this period's command takes effect
+        x_ref, u_ff = self._reference_state(self._reference_at(acting))
         if now - self._running_since < self.config.warmup:
             self._applied = np.zeros(2)
             return self._command(self._applied, failsafe.MODE_WAITING, 0, self._restart_reason, x_ref)
-        output = self.law.command(LawInput(estimate, x_ref, u_ff, self._applied.copy(), self._preview(now)))
+        state = self.estimator.predicted(self._held(now, acting)[::-1]) if self.delays.command else estimate
+        law_input = LawInput(state, x_ref, u_ff, self._applied.copy(), self._preview(acting))
+        output = self.law.command(law_input)
         p = self.params
         voltage = np.clip(p.valve_neutral_voltage + output.u, p.valve_min_voltage, p.valve_max_voltage)
         self._applied = voltage - p.valve_neutral_voltage
@@ -172,7 +204,7 @@ class ControlLoop:
         self._imu.pending.clear()
         if not samples:
             return None
-        inputs = self._inputs_over(now, max(age for _, _, age in samples))
+        inputs = self._held(now - max(age for _, _, age in samples), now)
         jumped = self.estimator.update(samples, inputs, (self.config.position_jump, JUMP_SIGMAS))
         if not jumped:
             return None
@@ -181,15 +213,25 @@ class ControlLoop:
         name, value = jumped[0]
         return f"estimator restarted: the touchscreen {name[-1]} jumped to {value:.3f} m"
 
-    def _inputs_over(self, now: float, age: float) -> list[tuple[float, np.ndarray]]:
-        """The commands held over the last ``age`` seconds, newest first, as (duration, u)."""
-        inputs, end = [], now
+    def _held(self, start: float, end: float) -> list[tuple[float, np.ndarray]]:
+        """The commands acting on the valves over [start, end], newest first, as (duration,
+        u): each one from its period plus the command delay; neutral before the first."""
+        inputs, cursor = [], end
         for since, u in self._history:
-            inputs.append((end - since, u))
-            end = since
-            if now - since >= age:
+            acts = since + self.delays.command
+            if acts < cursor:
+                inputs.append((cursor - max(acts, start), u))
+                cursor = acts
+            if acts <= start:
                 break
-        return inputs or [(0.0, self._applied)]
+        if cursor > start:
+            inputs.append((cursor - start, np.zeros(2)))
+        return inputs
+
+    def _predict(self, start: float, end: float) -> None:
+        """The estimator from ``start`` to ``end`` with the commands acting meanwhile."""
+        for duration, u in reversed(self._held(start, end)):
+            self.estimator.predict(duration, u)
 
     def _reference_fresh(self, now: float) -> bool:
         return self._reference is None or now - self._reference[0] <= self.config.reference_timeout
@@ -217,16 +259,19 @@ class ControlLoop:
         return preview
 
     def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x_ref, u_ff) with the learnt disturbances compensated."""
+        shift, u_shift = self.estimator.compensation()
         if self.use_feedforward:
-            return self.feedforward.reference(derivatives)
-        x_ref = np.zeros(self.estimator.x.size)
-        x_ref[list(POSITION_STATES)] = derivatives[0]
-        return x_ref, np.zeros(2)
+            x_ref, u_ff = self.feedforward.reference(derivatives)
+            return x_ref + shift, u_ff + u_shift
+        x_ref = shift.copy()
+        x_ref[list(POSITION_STATES)] += derivatives[0]
+        return x_ref, u_shift
 
     def _hold_neutral(self, dt: float, faults: int, reasons: list[str]) -> Command:
         """Valves neutral through a sensor outage; the estimator keeps predicting from the
         commands applied, so the loop resumes without a restart when fresh data returns."""
-        self.estimator.predict(dt, self._applied)
+        self._predict(self._last_step - dt, self._last_step)
         self._applied = np.zeros(2)
         return self._command(self._applied, failsafe.MODE_FAILSAFE, faults, "; ".join(reasons), None)
 

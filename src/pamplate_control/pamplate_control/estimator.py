@@ -16,6 +16,17 @@ its row is ``c Phi(-age)`` (process noise over ``age`` neglected, as in measurem
 retrodiction). A missing sample is simply not applied; the covariance grows until the
 next one. In steady state, with every sample on time, this is the stationary filter
 of ``control.dlqe`` (:meth:`KalmanEstimator.steady_state`, checked by the tests).
+
+Offset-free control: with a :class:`DisturbanceConfig` the filter also learns two
+constant disturbances per axis (random walks, the disturbance model of offset-free MPC,
+Pannocchia & Rawlings 2003): a plate-level offset (the plant behaves as if the plate
+were tilted by it more than the IMU reads: the ball rests where the sensors read
+``-level``) and an input-equivalent valve offset in volts (unequal muscles, a torque
+offset, a valve's null shift). One per axis for each of the two sensors beside the
+gyro, whose bias is the third: every steady innovation is explained, so the ball's
+steady state has no offset. :meth:`KalmanEstimator.compensation` gives the shift of the
+reference state and input that cancels them (the steady-state target of the model
+with the disturbances, the ball at its reference).
 """
 
 from __future__ import annotations
@@ -37,6 +48,12 @@ GATED = ("touch_x", "touch_y")
 #: The filter's state: the plant's 10, then the gyro's bias along angular_velocity.x and .y.
 GYRO_BIAS = (STATE_SIZE, STATE_SIZE + 1)
 FILTER_SIZE = STATE_SIZE + len(GYRO_BIAS)
+#: With a DisturbanceConfig, then: level offsets about x and y [rad], valve offsets x and y [V].
+DISTURBANCE = tuple(range(FILTER_SIZE, FILTER_SIZE + 4))
+#: Plant states whose A column a level offset shares (it acts as a plate angle on the ball).
+_ANGLE_STATES = (4, 6)
+#: States the learnt constants live in: they belong to the rig, a restart keeps them.
+_KEPT = slice(STATE_SIZE, None)
 
 
 @dataclass(frozen=True)
@@ -79,6 +96,27 @@ class EstimatorConfig:
 
 
 @dataclass(frozen=True)
+class DisturbanceConfig:
+    """The constant disturbances learnt for offset-free control (random walks)."""
+
+    level_drift: float = documented("rad/sqrt(s)", "random walk of the plate-level offset (about x, y), density")
+    input_drift: float = documented("V/sqrt(s)", "random walk of the input-equivalent valve offset, density")
+    initial_level: float = documented("rad", "std of the plate-level offset when the filter first starts")
+    initial_input: float = documented("V", "std of the valve offset when the filter first starts")
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"disturbance.{name} must be positive, got {value}")
+
+    def process_density(self) -> np.ndarray:
+        return np.array([self.level_drift] * 2 + [self.input_drift] * 2) ** 2
+
+    def initial_variance(self) -> np.ndarray:
+        return np.array([self.initial_level] * 2 + [self.initial_input] * 2) ** 2
+
+
+@dataclass(frozen=True)
 class Measurement:
     """A scalar measurement: row ``c`` on the state and its noise standard deviation."""
 
@@ -87,11 +125,11 @@ class Measurement:
     std: float
 
 
-def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measurement]:
-    """The rig's sensors as rows on the filter state (REP-103 IMU axes, plate frame)."""
+def measurements(config: EstimatorConfig, gravity: float, size: int = FILTER_SIZE) -> dict[str, Measurement]:
+    """The rig's sensors as rows on the filter state of ``size`` (REP-103 IMU axes, plate frame)."""
 
     def row(entries: dict[int, float]) -> np.ndarray:
-        c = np.zeros(FILTER_SIZE)
+        c = np.zeros(size)
         for index, value in entries.items():
             c[index] = value
         return c
@@ -113,25 +151,43 @@ def measurements(config: EstimatorConfig, gravity: float) -> dict[str, Measureme
 
 class KalmanEstimator:
     """Time-varying Kalman filter on the continuous linear model (A, B), its state
-    extended by the gyro's two biases (random walks, seen by the gyro rows only).
+    extended by the gyro's two biases (random walks, seen by the gyro rows only) and,
+    with ``disturbance``, by the four constant disturbances (:data:`DISTURBANCE`).
 
     Internally the state is scaled by the initial standard deviations (metres next to
     pascals would put 14 decades between covariance entries and break the update
     numerically); :attr:`x`, :attr:`gyro_bias` and :attr:`p` are in SI units.
     """
 
-    def __init__(self, a: np.ndarray, b: np.ndarray, config: EstimatorConfig, gravity: float, max_age: float):
-        self.config, self.max_age = config, max_age
-        self.rows = measurements(config, gravity)
-        self._scale = np.sqrt(np.diag(config.initial_covariance()))
-        s = self._scale
-        self.a, self.b = np.zeros((FILTER_SIZE, FILTER_SIZE)), np.zeros((FILTER_SIZE, np.shape(b)[1]))
-        self.a[:STATE_SIZE, :STATE_SIZE], self.b[:STATE_SIZE] = a, b  # the biases stay put
-        self.a, self.b = self.a / s[:, None] * s[None, :], self.b / s[:, None]
+    def __init__(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        config: EstimatorConfig,
+        gravity: float,
+        max_age: float,
+        disturbance: DisturbanceConfig | None = None,
+    ):
+        self.config, self.max_age, self.disturbance_config = config, max_age, disturbance
+        self.size = FILTER_SIZE + (0 if disturbance is None else len(DISTURBANCE))
+        self.rows = measurements(config, gravity, self.size)
+        variance, density = np.diag(config.initial_covariance()), config.process_density()
+        a_full, b_full = np.zeros((self.size, self.size)), np.zeros((self.size, np.shape(b)[1]))
+        a_full[:STATE_SIZE, :STATE_SIZE], b_full[:STATE_SIZE] = a, b  # the biases stay put
+        self._target = np.zeros((STATE_SIZE + b_full.shape[1], 0))
+        if disturbance is not None:
+            variance = np.concatenate([variance, disturbance.initial_variance()])
+            density = np.concatenate([density, disturbance.process_density()])
+            columns = np.column_stack([a[:, list(_ANGLE_STATES)], b])  # level acts as an angle, offset as a volt
+            a_full[:STATE_SIZE, list(DISTURBANCE)] = columns
+            self._target = _steady_target(a, b, columns)
+        self._scale = s = np.sqrt(variance)
+        self._initial = np.diag(variance / s**2)
+        self.a, self.b = a_full / s[:, None] * s[None, :], b_full / s[:, None]
         self._c = {name: m.c * s for name, m in self.rows.items()}
         self._variance = {name: m.std**2 for name, m in self.rows.items()}
         n, m = self.b.shape
-        self._density = np.diag(config.process_density() / s**2)
+        self._density = np.diag(density / s**2)
         self._augmented = np.zeros((n + m, n + m))
         self._augmented[:n, :n], self._augmented[:n, n:] = self.a, self.b
         self._transition = lru_cache(maxsize=4096)(self._compute_transition)
@@ -146,7 +202,7 @@ class KalmanEstimator:
         self._names = {name: i for i, name in enumerate(self._c)}
         c = np.array(list(self._c.values()))
         self._retrodicted_rows = np.array([c @ self._transition(k)[2] for k in range(max_steps + 1)])
-        self._x, self._p = np.zeros(FILTER_SIZE), np.eye(FILTER_SIZE)
+        self._x, self._p = np.zeros(self.size), self._initial.copy()
 
     @property
     def x(self) -> np.ndarray:
@@ -159,30 +215,42 @@ class KalmanEstimator:
         return self._x[list(GYRO_BIAS)] * self._scale[list(GYRO_BIAS)]
 
     @property
+    def disturbance(self) -> np.ndarray:
+        """Learnt (level x, level y [rad], valve offset x, y [V]); zeros without a DisturbanceConfig."""
+        if self.disturbance_config is None:
+            return np.zeros(len(DISTURBANCE))
+        return self._x[list(DISTURBANCE)] * self._scale[list(DISTURBANCE)]
+
+    def compensation(self) -> tuple[np.ndarray, np.ndarray]:
+        """(state shift (10,), input shift (2,) [V]) to add to the reference state and the
+        feedforward so that the learnt disturbances leave the ball at its reference."""
+        shift = self._target @ self.disturbance[: self._target.shape[1]]
+        return shift[:STATE_SIZE], shift[STATE_SIZE:]
+
+    @property
     def p(self) -> np.ndarray:
-        """Covariance (12, 12) in SI units: the plant state, then the two gyro biases."""
+        """Covariance in SI units: the plant state, the two gyro biases, the disturbances."""
         return self._p * np.outer(self._scale, self._scale)
 
     def reset(self) -> None:
         """Forget the plant state: mean zero, the configured initial covariance. The gyro
-        bias learnt so far stays, with its variance (it belongs to the sensor, not to the
-        ball), unless it is not finite any more."""
-        bias = list(GYRO_BIAS)
-        kept, variance = self._x[bias], self._p[np.ix_(bias, bias)]
-        self._x, self._p = np.zeros(FILTER_SIZE), np.eye(FILTER_SIZE)
-        if np.all(np.isfinite(kept)) and np.all(np.isfinite(variance)):
-            self._x[bias], self._p[np.ix_(bias, bias)] = kept, variance
+        bias and the disturbances learnt so far stay, with their covariance (they belong
+        to the rig, not to the ball), unless they are not finite any more."""
+        kept, covariance = self._x[_KEPT], self._p[_KEPT, _KEPT]
+        self._x, self._p = np.zeros(self.size), self._initial.copy()
+        if np.all(np.isfinite(kept)) and np.all(np.isfinite(covariance)):
+            self._x[_KEPT], self._p[_KEPT, _KEPT] = kept, covariance
 
     def _compute_transition(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Phi(dt), Gamma(dt) and Phi(-dt) for dt = steps * TIME_QUANTUM."""
-        n = FILTER_SIZE
+        n = self.size
         both = expm(self._augmented * steps * TIME_QUANTUM)
         phi, gamma = both[:n, :n], both[:n, n:]
         return phi, gamma, np.linalg.inv(phi)
 
     def _compute_noise(self, steps: int) -> np.ndarray:
         """Process covariance Qd(dt) (Van Loan) for dt = steps * TIME_QUANTUM."""
-        n = FILTER_SIZE
+        n = self.size
         van_loan = np.zeros((2 * n, 2 * n))
         van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -self.a, self._density, self.a.T
         blocks = expm(van_loan * steps * TIME_QUANTUM)
@@ -196,6 +264,15 @@ class KalmanEstimator:
         self._x = phi @ self._x + gamma @ u
         p = phi @ self._p @ phi.T + self._noise(steps)
         self._p = (p + p.T) / 2
+
+    def predicted(self, inputs: Sequence[tuple[float, np.ndarray]]) -> np.ndarray:
+        """The plant state (10,) the mean predicts after ``inputs``, (duration [s], u [V off
+        neutral]) held one after the other, oldest first; the filter itself is unchanged."""
+        x = self._x
+        for duration, u in inputs:
+            phi, gamma, _ = self._transition(max(0, round(duration / TIME_QUANTUM)))
+            x = phi @ x + gamma @ u
+        return x[:STATE_SIZE] * self._scale[:STATE_SIZE]
 
     def update(
         self,
@@ -240,7 +317,7 @@ class KalmanEstimator:
     def _forced_response(self, steps: int, inputs) -> np.ndarray:
         """The state change by now that the commands held over the last ``steps`` time
         quanta caused."""
-        response, elapsed, remaining = np.zeros(FILTER_SIZE), 0, steps
+        response, elapsed, remaining = np.zeros(self.size), 0, steps
         for k, (duration, u) in enumerate(inputs):
             held = remaining if k == len(inputs) - 1 else min(round(duration / TIME_QUANTUM), remaining)
             if held <= 0:
@@ -257,6 +334,16 @@ class KalmanEstimator:
         phi, q = self._transition(steps)[0], self._noise(steps)
         c = np.array([self._c[n] for n in names])
         r = np.diag([self._variance[n] for n in names])
-        gain, prior, poles = control.dlqe(phi, np.eye(FILTER_SIZE), c, q, r)
+        gain, prior, poles = control.dlqe(phi, np.eye(self.size), c, q, r)
         s = self._scale
         return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)
+
+
+def _steady_target(a: np.ndarray, b: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """Matrix from the disturbances to the (state, input) shift of the steady state with
+    the ball positions unchanged: ``A dx + B du + columns d = 0``, ``dx_pos = 0``."""
+    n, m = b.shape
+    position = np.zeros((m, n))
+    position[[0, 1], [0, 2]] = 1.0  # the ball's x and y
+    system = np.block([[a, b], [position, np.zeros((m, m))]])
+    return np.linalg.solve(system, np.vstack([-columns, np.zeros((m, columns.shape[1]))]))

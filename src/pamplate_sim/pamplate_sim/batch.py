@@ -10,6 +10,11 @@ local error of order (lambda h)^5 / 120 (3e-11 and 1e-7). A fixed step
 keeps the cost per simulated second constant and identical across the N plants;
 ``tests/test_batch.py`` checks it against scipy's solve_ivp at rtol 1e-10.
 
+With :class:`pamplate_sim.effects.PlantEffects` the plants differ from the design model
+(docs/model.md); the Bouc-Wen hysteresis adds two integrator rows, and the end stops
+act after each step (the angle saturates, the rate reverses with the restitution):
+``touched_end_stop`` latches for a plant that met one.
+
 A ball that leaves the plate (|x| > w/2 or |y| > l/2) is an event: ``left_plate``
 latches, ``left_at`` holds the crossing time (interpolated within the step), and
 that plant's state is frozen from then on, so no NaN or runaway values appear.
@@ -22,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pamplate_sim.effects import EXTRA_STATES, PlantEffects, effect_terms, end_stops
 from pamplate_sim.plant import STATE_SIZE, PlantParams, ball_on_plate, derivatives_axis_first, stack_params
 
 #: Largest integration step accepted [s] (see the module docstring).
@@ -31,7 +37,13 @@ MAX_STEP = 5e-3
 class BatchPlant:
     """N plants (one parameter set shared, or one per plant) integrated together."""
 
-    def __init__(self, params: PlantParams | Sequence[PlantParams], x0: np.ndarray, dt: float = 1e-3):
+    def __init__(
+        self,
+        params: PlantParams | Sequence[PlantParams],
+        x0: np.ndarray,
+        dt: float = 1e-3,
+        effects: PlantEffects | None = None,
+    ):
         x0 = np.array(x0, dtype=float)
         if x0.ndim != 2 or x0.shape[1] != STATE_SIZE:
             raise ValueError(f"x0 must have shape (N, {STATE_SIZE}), got {x0.shape}")
@@ -46,10 +58,18 @@ class BatchPlant:
             params = stack_params(params)
         if params.size not in (None, n):
             raise ValueError(f"parameter arrays have {params.size} entries for {n} plants")
-        self.params = params
+        self.params, self.effects = params, effects
+        self._terms = None if effects is None else effect_terms(effects, params)
         self.dt = float(dt)
         self.t = 0.0
-        self._s = np.ascontiguousarray(x0.T)  # (10, N): every state row contiguous
+        extra = EXTRA_STATES if effects is not None and effects.has_hysteresis else 0
+        self._s = np.zeros((STATE_SIZE + extra, n))  # (10 [+2], N): every state row contiguous
+        self._s[:STATE_SIZE] = x0.T
+        if effects is not None and effects.has_end_stop:
+            self._stops = (effects.axis("end_stop"), effects.axis("restitution"))
+        else:
+            self._stops = None
+        self.touched_end_stop = np.zeros(n, dtype=bool)
         self.left_plate = np.zeros(n, dtype=bool)
         self.left_at = np.full(n, np.nan)
         self._latch_off_plate(self._s, self._s, self.t, self.t)
@@ -61,11 +81,11 @@ class BatchPlant:
     @property
     def state(self) -> np.ndarray:
         """States (N, 10), a view: writing into it changes the plants."""
-        return self._s.T
+        return self._s[:STATE_SIZE].T
 
     @state.setter
     def state(self, value: np.ndarray) -> None:
-        self._s[...] = np.asarray(value, dtype=float).T
+        self._s[:STATE_SIZE] = np.asarray(value, dtype=float).T
 
     def set_state(self, state: np.ndarray, which: np.ndarray | slice | None = None) -> None:
         """Put plants ``which`` (all by default) in ``state`` and clear their left-plate event."""
@@ -80,7 +100,7 @@ class BatchPlant:
 
     def state_derivative(self, u: np.ndarray) -> np.ndarray:
         """d(state)/dt (N, 10) at the current state under valve voltages u (N, 2) [V]."""
-        rates = derivatives_axis_first(self._s, self._inputs(u), self.params).T
+        rates = derivatives_axis_first(self._s, self._inputs(u), self.params, self._terms)[:STATE_SIZE].T
         rates[self.left_plate] = 0.0
         return rates
 
@@ -105,15 +125,17 @@ class BatchPlant:
         return np.ascontiguousarray(u.T)
 
     def _step(self, u_t: np.ndarray, h: float) -> None:
-        s, p = self._s, self.params
-        k1 = derivatives_axis_first(s, u_t, p)
-        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p)
-        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p)
-        k4 = derivatives_axis_first(s + h * k3, u_t, p)
+        s, p, e = self._s, self.params, self._terms
+        k1 = derivatives_axis_first(s, u_t, p, e)
+        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p, e)
+        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p, e)
+        k4 = derivatives_axis_first(s + h * k3, u_t, p, e)
         k2 += k3
         k1 += k4
         k1 += 2.0 * k2
         new = s + (h / 6.0) * k1
+        if self._stops is not None:
+            self.touched_end_stop |= end_stops(new, *self._stops)
         if self.left_plate.any():
             new[:, self.left_plate] = s[:, self.left_plate]
         self._latch_off_plate(s, new, self.t, self.t + h)

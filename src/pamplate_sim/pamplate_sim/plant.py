@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from pamplate_sim.effects import hysteresis_rate, muscle_torque, valve_rate
+
 #: State vector order (the paper's Eq. 23).
 STATE_NAMES = (
     "x",
@@ -281,32 +283,44 @@ def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
     return np.moveaxis(_pressure_rate(*_axis_first(dp, u), _constants(p)), 0, -1)
 
 
-def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
+def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects=None) -> np.ndarray:
     """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...), the
     same trailing shape (:func:`derivatives` broadcasts them).
 
     Both axes at once: ``s[0:4:2]`` is (x, y), ``s[1:4:2]`` their rates, ``s[4:8:2]``
     (theta_x, theta_y), ``s[5:8:2]`` their rates, ``s[8:10]`` (dp_x, dp_y). With
     ``s`` C-contiguous every operand is contiguous, which is what makes N plants fast.
+    ``effects`` (:class:`pamplate_sim.effects.EffectTerms`, batch layout (.., N)) adds
+    the effects beyond the design model; with hysteresis ``s[10:12]`` are its states.
     """
     c = _constants(p)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
     axes, params_shape = c.m22_centred.shape[:1], c.m22_centred.shape[1:]
     m22_centred = c.m22_centred.reshape(axes + (1,) * (s.ndim - c.m22_centred.ndim) + params_shape)
-    torque = c.torque_gain * np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
-    sin_ang = np.sin(ang)
+    held_dp = np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
+    if effects is None:
+        torque, tilt = c.torque_gain * held_dp, ang
+    else:
+        z = s[10:12] if effects.hysteretic else None
+        torque, tilt = muscle_torque(ang, held_dp, z, c.torque_gain, effects), ang + effects.level
+    sin_ang = np.sin(tilt)
     mb_pos = c.ball_mass * pos
     # Each axis's 2x2 mass matrix [[m11, m12], [m12, m22]] [xdd, thdd] = [f1, f2], solved.
     m22 = m22_centred + mb_pos * pos
     f1 = mb_pos * rate**2 - c.ball_weight * sin_ang
-    f2 = torque - 2.0 * mb_pos * vel * rate - c.ball_weight * (pos * np.cos(ang) - c.ball_radius * sin_ang)
+    f2 = torque - 2.0 * mb_pos * vel * rate - c.ball_weight * (pos * np.cos(tilt) - c.ball_radius * sin_ang)
     det = c.m11 * m22 - c.m12 * c.m12
     out = np.empty(s.shape)
     out[0:4:2] = vel
     out[1:4:2] = (m22 * f1 - c.m12 * f2) / det
     out[4:8:2] = rate
     out[5:8:2] = (c.m11 * f2 - c.m12 * f1) / det
-    out[8:10] = _pressure_rate(dp, u, c)
+    if effects is None:
+        out[8:10] = _pressure_rate(dp, u, c)
+    else:
+        out[8:10] = valve_rate(dp, u, c, effects)
+        if effects.hysteretic:
+            out[10:12] = hysteresis_rate(s[10:12], out[8:10], effects)
     return out
 
 

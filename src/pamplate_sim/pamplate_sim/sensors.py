@@ -122,10 +122,15 @@ class TouchscreenModel:
 
     The metres are the driver's nominal calibration of those counts (full scale across
     the plate, zero at the centre), so offsets and gains show up as position errors.
+    ``nonlinearity`` k (a number, (x, y), or (2, N); PlantEffects.touch_nonlinearity) bows
+    the reading: position (1 + k (2 position / size)^2).
     """
 
-    def __init__(self, config: TouchscreenConfig, params: PlantParams, rng: np.random.Generator, n: int = 1):
+    def __init__(
+        self, config: TouchscreenConfig, params: PlantParams, rng: np.random.Generator, n: int = 1, nonlinearity=0.0
+    ):
         self.config, self.params, self.rng, self.n = config, params, rng, n
+        self._bow = _per_axis(nonlinearity, n)
 
     def _counts(self, position: np.ndarray, size, gain: float, offset: float) -> np.ndarray:
         c = self.config
@@ -141,8 +146,11 @@ class TouchscreenModel:
     def sample(self, state_at_x: np.ndarray, state_at_y: np.ndarray) -> TouchReading:
         """Read X from ``state_at_x`` and Y (and the pressure) from ``state_at_y``, both (N, 10)."""
         c, p = self.config, self.params
-        x_raw = self._counts(state_at_x[:, 0], p.plate_width, c.x_gain, c.x_offset_counts)
-        y_raw = self._counts(state_at_y[:, 2], p.plate_length, c.y_gain, c.y_offset_counts)
+        x, y = state_at_x[:, 0], state_at_y[:, 2]
+        x = x * (1.0 + self._bow[0] * (2.0 * x / p.plate_width) ** 2)
+        y = y * (1.0 + self._bow[1] * (2.0 * y / p.plate_length) ** 2)
+        x_raw = self._counts(x, p.plate_width, c.x_gain, c.x_offset_counts)
+        y_raw = self._counts(y, p.plate_length, c.y_gain, c.y_offset_counts)
         on = ball_on_plate(state_at_x, p) & ball_on_plate(state_at_y, p)
         pressure = np.rint(c.pressure_counts + c.pressure_noise_counts * self.rng.standard_normal(self.n))
         pressure = np.where(on, np.clip(pressure, 0, c.adc_max_counts), 0).astype(np.int64)
@@ -189,10 +197,19 @@ def specific_force(state: np.ndarray, state_dot: np.ndarray, gravity, mount: np.
 
 
 class ImuModel:
-    """Gyro and accelerometer: kinematics, first-order low-pass, bias, noise, LSB quantization, range."""
+    """Gyro and accelerometer: kinematics, first-order low-pass, bias, noise, LSB quantization, range.
 
-    def __init__(self, config: ImuConfig, params: PlantParams, rng: np.random.Generator, n: int = 1):
+    ``gyro_scale`` s (a number, (x, y) or (2, N); PlantEffects.gyro_scale): the gyro's
+    x and y read (1 + s) times the rate.
+    """
+
+    def __init__(
+        self, config: ImuConfig, params: PlantParams, rng: np.random.Generator, n: int = 1, gyro_scale=0.0
+    ):
         self.config, self.params, self.rng, self.n = config, params, rng, n
+        scale = np.ones((n, 3))
+        scale[:, :2] += _per_axis(gyro_scale, n).T
+        self._gyro_gain = scale
         self._gyro_scale = config.gyro_lsb_per_dps * 180.0 / math.pi  # LSB per rad/s
         self._accel_scale = config.accel_lsb_per_g / STANDARD_GRAVITY  # LSB per m/s^2
         self.reset()
@@ -204,7 +221,7 @@ class ImuModel:
     def sample(self, state: np.ndarray, state_dot: np.ndarray, dt: float) -> ImuReading:
         """One sample; ``dt`` [s] is the time since the previous one (for the low-pass)."""
         c = self.config
-        gyro = plate_angular_velocity(state)
+        gyro = plate_angular_velocity(state) * self._gyro_gain
         accel = specific_force(state, state_dot, self.params.gravity, np.asarray(c.mount_position))
         if self._filtered is None:
             self._filtered = (gyro, accel)
@@ -216,6 +233,12 @@ class ImuModel:
         gyro = gyro + np.asarray(c.gyro_bias) + c.gyro_noise_std * self.rng.standard_normal((self.n, 3))
         accel = accel + np.asarray(c.accel_bias) + c.accel_noise_std * self.rng.standard_normal((self.n, 3))
         return ImuReading(_quantize(gyro, self._gyro_scale), _quantize(accel, self._accel_scale))
+
+
+def _per_axis(value, n: int) -> np.ndarray:
+    """A number, a pair (x, y) or an array (2, N) as (2, N)."""
+    value = np.asarray(value, dtype=float)
+    return np.broadcast_to(value if value.ndim == 2 else value.reshape(-1, 1), (2, n))
 
 
 def _quantize(value: np.ndarray, lsb_per_unit: float) -> np.ndarray:
