@@ -6,8 +6,9 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
     python bench/bench_sim.py            # everything (about a minute)
     python bench/bench_sim.py --no-node  # the pure-Python parts only
 
-Target (issue 3): the batch API at N = 1000 simulates at least 1000 plant-seconds per
-wall-second. Tables are printed in Markdown.
+Target (issues 3 and 15): the batch API at N = 1000 simulates at least 1000 plant-seconds
+per wall-second, with the design model and with N randomised plants with every effect
+of pamplate_sim.effects on. Tables are printed in Markdown.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from pamplate_sim.batch import BatchPlant, run_closed_loop  # noqa: E402
 from pamplate_sim.plant import STATE_SIZE, derivatives, linear_model, load_plant_params  # noqa: E402
+from pamplate_sim.randomize import sample_plants  # noqa: E402
 
 PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
 TARGET_N1000 = 1000.0  # plant-seconds per wall-second
@@ -93,15 +95,19 @@ def batch_table() -> None:
     rng = np.random.default_rng(0)
     duration = 2.0
     print("\n### Batch API: closed loop (LQR at 200 Hz, RK4 1 ms), 2 simulated s\n")
-    print("| N | wall s | plant-seconds per wall-second | target |")
-    print("| ---: | ---: | ---: | --- |")
-    for n in (1, 100, 1000):
+    print("| model | N | wall s | plant-seconds per wall-second | target |")
+    print("| --- | ---: | ---: | ---: | --- |")
+    for n, rich in ((1, False), (100, False), (1000, False), (1000, True)):
         x0 = np.zeros((n, STATE_SIZE))
         x0[:, [0, 2]] = rng.uniform(-0.1, 0.1, (n, 2))
-        seconds = best_of(2, lambda x0=x0: run_closed_loop(PARAMS, x0, law, duration, 5e-3))
+        # the richer model: N randomised plants, every effect of pamplate_sim.effects on
+        plants = sample_plants(PARAMS, n, seed=0) if rich else None
+        params, effects = (plants.params, plants.effects) if rich else (PARAMS, None)
+        seconds = best_of(2, lambda x0=x0, p=params, e=effects: run_closed_loop(p, x0, law, duration, 5e-3, effects=e))
         rate = n * duration / seconds
         target = f">= {TARGET_N1000:g}: {'met' if rate >= TARGET_N1000 else 'MISSED'}" if n == 1000 else ""
-        print(f"| {n} | {seconds:.2f} | {rate:,.0f} | {target} |")
+        model = "randomised, all effects" if rich else "design model"
+        print(f"| {model} | {n} | {seconds:.2f} | {rate:,.0f} | {target} |")
 
 
 def node_table(seconds: float) -> None:

@@ -175,18 +175,20 @@ def run_closed_loop(
     duration: float,
     control_period: float,
     dt: float = 1e-3,
+    effects: PlantEffects | None = None,
 ) -> ClosedLoopResult:
     """Run N plants under ``control_law(t, states (N, 10)) -> u (N, 2)`` [V], zero-order held.
 
     The law is called at t = 0, T, 2T, ... up to ``duration`` (inclusive), each with the
     true states at that instant; a sensor model or an estimator goes inside the law. The
     last input is recorded but not applied. Non-finite voltages raise ValueError.
+    ``effects`` makes the plants differ from the design model (:mod:`pamplate_sim.effects`).
     """
     if not (np.isfinite(control_period) and control_period > 0):
         raise ValueError(f"control_period must be > 0 s, got {control_period}")
     if not (np.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration must be >= 0 s, got {duration}")
-    plant = BatchPlant(params, x0, dt)
+    plant = BatchPlant(params, x0, dt, effects)
     count = int(np.floor(duration / control_period + 1e-9)) + 1
     t = np.arange(count) * control_period
     states = np.empty((count, plant.n, STATE_SIZE))

@@ -64,12 +64,12 @@ class PlantEffects:
             value = np.asarray(getattr(self, f.name), dtype=float)
             if np.any(np.isnan(value)):
                 raise ValueError(f"effects.{f.name} must be a number, got {value}")
-            if f.name in ("level_offset", "torque_offset", "gyro_scale", "touch_nonlinearity"):
+            if f.name in ("level_offset", "torque_offset", "gain_asymmetry", "gyro_scale", "touch_nonlinearity"):
                 if not np.all(np.isfinite(value)):
                     raise ValueError(f"effects.{f.name} must be finite, got {value}")
-            elif np.any(value < 0):
+            elif np.any(value < 0):  # the rest are sizes, limits or fractions
                 raise ValueError(f"effects.{f.name} must be >= 0, got {value}")
-        if np.any(np.asarray(self.gain_asymmetry) >= 1) or np.any(np.asarray(self.supply_drop) >= 1):
+        if np.any(np.abs(self.gain_asymmetry) >= 1) or np.any(np.asarray(self.supply_drop) >= 1):
             raise ValueError("effects.gain_asymmetry and effects.supply_drop must be below 1")
         if np.any(np.asarray(self.hysteresis_width) <= 0) or np.any(np.asarray(self.end_stop) <= 0):
             raise ValueError("effects.hysteresis_width and effects.end_stop must be positive")

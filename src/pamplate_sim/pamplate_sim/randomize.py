@@ -1,0 +1,107 @@
+"""Domain randomisation: a seeded sampler of plants that differ from the design model (no ROS).
+
+:func:`sample_plants` draws N plants: every plant.yaml parameter uniformly within
+``spread`` of its nominal value (gravity and the valve's voltage range excepted: they
+are known), every effect of :mod:`pamplate_sim.effects` within :data:`REALISTIC`, and
+the transport delays. The result feeds the batch simulator directly (one PlantParams
+per plant, one PlantEffects of (2, N) arrays) and, with N = 1, the simulator node
+(``randomize_seed``). docs/model.md gives the source of each range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from pamplate_sim.effects import PlantEffects
+from pamplate_sim.plant import PlantParams
+
+#: Parameters not randomised: physical constants and the valve's electrical range.
+FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage")
+
+#: Ranges (low, high) of the effects, per axis and plant; docs/model.md says why.
+REALISTIC: dict[str, tuple[float, float]] = {
+    "level_offset": (-0.0175, 0.0175),  # [rad] +-1 deg
+    "torque_offset": (-0.3, 0.3),  # [N m] a few % force mismatch of a pair
+    "muscle_length": (0.18, 0.22),  # [m] DMSP-10-200 at its working length
+    "mean_pressure": (1.0e5, 2.0e5),  # [Pa]
+    "hysteresis": (0.0, 1.5e4),  # [Pa]
+    "dead_band": (0.0, 0.1),  # [V]
+    "gain_asymmetry": (-0.1, 0.1),  # [-]
+    "max_pressure_rate": (4.0e6, 1.2e7),  # [Pa/s]
+    "supply_drop": (0.0, 0.15),  # [-]
+    "end_stop": (0.12, 0.15),  # [rad]
+    "gyro_scale": (-0.03, 0.03),  # [-] MPU6050 sensitivity tolerance
+    "touch_nonlinearity": (-0.02, 0.02),  # [-]
+}
+#: [s] ranges of the command delay and of its jitter, and of the sensor transport.
+COMMAND_DELAY, COMMAND_JITTER, SENSOR_DELAY = (0.005, 0.02), (0.0, 0.002), (0.0, 0.005)
+
+
+@dataclass(frozen=True)
+class RandomPlants:
+    seed: int
+    params: list[PlantParams]  # one per plant
+    effects: PlantEffects  # fields of shape (2, N)
+    command_delay: np.ndarray  # (N,) [s]
+    command_jitter: np.ndarray  # (N,) [s]
+    sensor_delay: np.ndarray  # (N,) [s]
+
+    def describe(self, i: int, nominal: PlantParams) -> str:
+        """One line naming plant ``i``: its seed and how it differs from ``nominal``."""
+        p = self.params[i]
+        ratios = " ".join(
+            f"{f.name}={getattr(p, f.name) / getattr(nominal, f.name):.3f}"
+            for f in fields(PlantParams)
+            if f.name not in FIXED
+        )
+        effects = " ".join(
+            f"{name}=({getattr(self.effects, name)[0, i]:.4g}, {getattr(self.effects, name)[1, i]:.4g})"
+            for name in REALISTIC
+        )
+        return (
+            f"randomised plant {i} of seed {self.seed}: parameters x nominal: {ratios}; effects: {effects}; "
+            f"command delay {self.command_delay[i] * 1e3:.1f} ms (+{self.command_jitter[i] * 1e3:.1f} ms jitter), "
+            f"sensor delay {self.sensor_delay[i] * 1e3:.1f} ms"
+        )
+
+
+def sample_plants(
+    nominal: PlantParams,
+    n: int,
+    seed: int,
+    spread: float = 0.2,
+    ranges: dict[str, tuple[float, float]] = REALISTIC,
+) -> RandomPlants:
+    """N plants around ``nominal`` (every parameter x U(1 - spread, 1 + spread)), seeded."""
+    if n < 1 or not 0 <= spread < 1:
+        raise ValueError(f"need n >= 1 and 0 <= spread < 1, got {n}, {spread}")
+    unknown = sorted(set(ranges) - {f.name for f in fields(PlantEffects)})
+    if unknown:
+        raise ValueError(f"unknown effect(s): {', '.join(unknown)}")
+    rng = np.random.default_rng(seed)
+    params = []
+    for _ in range(n):
+        # a draw that gives a muscle unable to pull (braid angle too steep) is drawn again
+        while True:
+            factors = rng.uniform(1 - spread, 1 + spread, len(fields(PlantParams)))
+            changes = {
+                f.name: getattr(nominal, f.name) * k
+                for f, k in zip(fields(PlantParams), factors, strict=True)
+                if f.name not in FIXED
+            }
+            try:
+                params.append(replace(nominal, **changes))
+                break
+            except ValueError:
+                continue
+    effects = PlantEffects(**{name: rng.uniform(low, high, (2, n)) for name, (low, high) in ranges.items()})
+    return RandomPlants(
+        seed=seed,
+        params=params,
+        effects=effects,
+        command_delay=rng.uniform(*COMMAND_DELAY, n),
+        command_jitter=rng.uniform(*COMMAND_JITTER, n),
+        sensor_delay=rng.uniform(*SENSOR_DELAY, n),
+    )

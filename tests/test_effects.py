@@ -1,0 +1,118 @@
+"""The plant effects beyond the design model (pamplate_sim.effects) and the sampler."""
+
+from dataclasses import fields
+
+import numpy as np
+import pytest
+from pamplate_sim.batch import BatchPlant
+from pamplate_sim.effects import PlantEffects, effect_terms, hysteresis_rate, muscle_torque
+from pamplate_sim.plant import PlantParams, load_plant_params
+from pamplate_sim.randomize import FIXED, sample_plants
+from pamplate_sim.sensors import ImuModel, TouchscreenModel, load_sensor_configs
+from ros_processes import CONFIG
+
+PARAMS = load_plant_params(CONFIG / "plant.yaml")
+TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")
+NEUTRAL = PARAMS.valve_neutral_voltage
+
+
+def start(n=3):
+    rng = np.random.default_rng(0)
+    x0 = rng.normal(0.0, 0.02, (n, 10))
+    x0[:, 8:] *= 1e5
+    return x0
+
+
+def test_all_effects_off_is_the_design_model_exactly():
+    u = np.full((3, 2), NEUTRAL) + [[0.3, -0.2], [0.0, 0.1], [-1.0, 2.0]]
+    plain, off = BatchPlant(PARAMS, start()), BatchPlant(PARAMS, start(), effects=PlantEffects())
+    for plant in (plain, off):
+        plant.advance(u, 0.5)
+    np.testing.assert_array_equal(off.state, plain.state)
+
+
+def test_a_level_offset_moves_where_the_ball_rests():
+    level = 0.01
+    plant = BatchPlant(PARAMS, np.zeros((2, 10)), effects=PlantEffects(level_offset=[[level, 0.0], [0.0, 0.0]]))
+    rates = plant.state_derivative(np.full((2, 2), NEUTRAL))
+    # the level plant accelerates the ball as a plate tilted by the offset would
+    tilted = np.zeros((1, 10))
+    tilted[0, 4] = level
+    np.testing.assert_allclose(rates[0], BatchPlant(PARAMS, tilted).state_derivative(np.full((1, 2), NEUTRAL))[0])
+    np.testing.assert_array_equal(rates[1], 0.0)
+
+
+def test_contraction_makes_the_pair_a_spring_of_the_tondu_lopez_stiffness():
+    effects = PlantEffects(muscle_length=0.2, mean_pressure=3e5)
+    terms = effect_terms(effects, PARAMS)
+    a = 3.0 / np.tan(PARAMS.braid_angle) ** 2
+    area = np.pi / 4 * PARAMS.muscle_diameter**2
+    # dF/deps of one muscle, times dEps/dtheta = L / l0, two muscles, lever L
+    expected = 2 * PARAMS.lever_arm * (2 * 3e5 * area * a * (1 - PARAMS.initial_contraction)) * PARAMS.lever_arm / 0.2
+    torque = muscle_torque(np.array([[0.01], [0.0]]), np.zeros((2, 1)), None, PARAMS.torque_gain, terms)
+    assert torque[0, 0] == pytest.approx(-expected * 0.01)
+
+
+def test_hysteresis_gives_a_loop_of_the_configured_width():
+    hysteresis, width = 1e4, 1e4
+    terms = effect_terms(PlantEffects(hysteresis=hysteresis, hysteresis_width=width), PARAMS)
+    # dp driven up by 10 widths, then down by 20: the Bouc-Wen state saturates at +1, then -1
+    z, step = np.zeros((2, 1)), 100.0  # [Pa] per Euler step
+    for direction, steps in ((1.0, 1000), (-1.0, 2000)):
+        for _ in range(steps):
+            z = z + step * hysteresis_rate(z, np.full((2, 1), direction), terms)
+        assert z[0, 0] == pytest.approx(direction, abs=1e-3)
+    dp = np.zeros((2, 1))
+    rising = muscle_torque(np.zeros((2, 1)), dp, np.ones((2, 1)), PARAMS.torque_gain, terms)
+    falling = muscle_torque(np.zeros((2, 1)), dp, -np.ones((2, 1)), PARAMS.torque_gain, terms)
+    assert (falling - rising)[0, 0] == pytest.approx(2 * PARAMS.torque_gain * hysteresis)
+    plant = BatchPlant(PARAMS, np.zeros((1, 10)), effects=PlantEffects(hysteresis=hysteresis))
+    plant.advance(np.array([[NEUTRAL + 0.2, NEUTRAL]]), 0.05)
+    assert plant._s[10, 0] > 0.5  # the batch plant integrates it
+
+
+def test_valve_dead_band_asymmetry_and_flow_limit():
+    effects = PlantEffects(dead_band=0.2, gain_asymmetry=[0.1, -0.1], max_pressure_rate=1e6)
+    plant = BatchPlant(PARAMS, np.zeros((3, 10)), effects=effects)
+    rates = plant.state_derivative(np.array([[NEUTRAL + 0.15, NEUTRAL], [NEUTRAL + 0.3, NEUTRAL - 0.3], [10.0, 0.0]]))
+    gain = PARAMS.valve_gain / PARAMS.valve_time_constant
+    assert rates[0, 8] == 0.0  # inside the dead band
+    assert rates[1, 8] == pytest.approx(1.1 * 0.1 * gain) and rates[1, 9] == pytest.approx(-1.1 * 0.1 * gain)
+    np.testing.assert_allclose(rates[2, 8:], [1e6, -1e6])  # flow saturation
+
+
+def test_end_stops_hold_the_angle_and_are_flagged():
+    plant = BatchPlant(PARAMS, np.zeros((2, 10)), effects=PlantEffects(end_stop=[[0.1, np.inf], [0.1, np.inf]]))
+    plant.advance(np.full((2, 2), NEUTRAL + 1.0), 0.1)  # the plate swings over
+    assert np.abs(plant.state[0, [4, 6]]).max() <= 0.1
+    assert plant.state[1, 4] > 0.15  # the plant without a stop kept going
+    np.testing.assert_array_equal(plant.touched_end_stop, [True, False])
+
+
+def test_gyro_scale_and_touchscreen_bow():
+    rng = np.random.default_rng(0)
+    imu = ImuModel(IMU, PARAMS, rng, 1, gyro_scale=[0.05, 0.0])
+    state = np.zeros((1, 10))
+    state[0, 7] = 0.5  # theta_y_dot: gyro x
+    clean = ImuModel(IMU, PARAMS, np.random.default_rng(0), 1).sample(state, np.zeros((1, 10)), 0.005)
+    scaled = imu.sample(state, np.zeros((1, 10)), 0.005)
+    assert scaled.gyro[0, 0] - IMU.gyro_bias[0] == pytest.approx(1.05 * (clean.gyro[0, 0] - IMU.gyro_bias[0]), rel=0.01)
+    quiet = TOUCH.__class__(**{**vars(TOUCH), "noise_counts": 0.0})
+    screen = TouchscreenModel(quiet, PARAMS, rng, 1, nonlinearity=0.1)
+    state[0, 0] = PARAMS.plate_width / 4
+    reading = screen.sample(state, state)
+    assert reading.x[0] == pytest.approx(PARAMS.plate_width / 4 * 1.025, abs=4e-4)  # 1 + 0.1 (1/2)^2
+
+
+def test_the_sampler_is_seeded_and_within_bounds():
+    a, b = sample_plants(PARAMS, 20, seed=3), sample_plants(PARAMS, 20, seed=3)
+    assert a.params == b.params
+    np.testing.assert_array_equal(a.effects.level_offset, b.effects.level_offset)
+    for p in a.params:
+        for f in fields(PlantParams):
+            ratio = getattr(p, f.name) / getattr(PARAMS, f.name) if getattr(PARAMS, f.name) else 1.0
+            assert ratio == 1.0 if f.name in FIXED else 0.8 <= ratio <= 1.2
+    assert np.abs(a.effects.level_offset).max() <= 0.0175
+    assert a.effects.level_offset.shape == (2, 20)
+    assert sample_plants(PARAMS, 20, seed=4).params != a.params
+    assert "seed 3" in a.describe(0, PARAMS)
