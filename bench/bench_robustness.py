@@ -1,0 +1,132 @@
+#!/usr/bin/env python3
+"""Robustness benchmark: the controller designed on nominal parameters against randomised plants.
+
+Run from the workspace with the environment set up (``source scripts/env.sh``):
+
+    python bench/bench_robustness.py                 # 200 plants (long: about 1 s per plant-second)
+    python bench/bench_robustness.py --plants 8      # a quick look
+    python bench/bench_robustness.py --no-effects    # parameters only (every one within +-20 %)
+
+Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
++-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
+delay with jitter, 0-5 ms sensor transport) runs the whole controller (run_rig:
+sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s circle.
+The controller is designed on the nominal plant.yaml with ``--design-delay`` as its
+command delay. Targets (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst
+circle RMS <= 3 mm, steady-state error <= 0.5 mm. Tables are printed in Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
+from pamplate_control.config import load_controller_config  # noqa: E402
+from pamplate_control.control_loop import LoopDelays  # noqa: E402
+from pamplate_control.trajectories import Circle  # noqa: E402
+from pamplate_sim.plant import load_plant_params  # noqa: E402
+from pamplate_sim.randomize import sample_plants  # noqa: E402
+from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
+
+PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
+TOUCH, IMU = load_sensor_configs(ROOT / "config" / "simulator.yaml")
+CONTROLLER = load_controller_config(ROOT / "config" / "controller.yaml")
+SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 4.0, 10.0, 4.0
+BAND = 0.005  # [m] settled: within 5 mm from then on
+STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
+
+
+def error(run) -> np.ndarray:
+    return np.hypot(*np.moveaxis(run.states[:, :, [0, 2]] - run.references, -1, 0))
+
+
+def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None):
+    n = len(plants.params)
+    return run_rig(
+        PARAMS,
+        config,
+        TOUCH,
+        IMU,
+        np.repeat(start[None], n, axis=0),
+        duration,
+        trajectory,
+        seed=plants.seed,
+        plant_params=plants.params,
+        effects=plants.effects if effects else None,
+        command_delay=Delay(plants.command_delay, plants.command_jitter),
+        sensor_delay=Delay(plants.sensor_delay),
+    )
+
+
+def measure(plants, effects: bool, config) -> dict[str, np.ndarray]:
+    start = np.zeros(10)
+    start[0] = 0.1
+    settle = run_plants(plants, effects, config, start, SETTLE_SECONDS)
+    e = error(settle)
+    outside = e > BAND
+    last_out = np.array([settle.t[np.flatnonzero(col)[-1]] if col.any() else 0.0 for col in outside.T])
+    late = settle.t >= SETTLE_SECONDS - 1.0
+    circle = Circle(0.0, 0.0, 0.1, 10.0)
+    on_circle = np.zeros(10)
+    on_circle[[0, 2]], on_circle[[1, 3]] = circle.sample(0.0)[:2]
+    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle)
+    ec = error(tracked)[tracked.t >= CIRCLE_FROM]
+    stable = ~settle.left_plate & ~tracked.left_plate & (e[late].max(axis=0) < STABLE)
+    return {
+        "stable": stable,
+        "settling": np.where(stable, last_out, np.inf),
+        "circle": np.where(stable, np.sqrt(np.mean(ec**2, axis=0)), np.inf),
+        "steady": np.where(stable, e[late].mean(axis=0), np.inf),
+        "end_stop": settle.touched_end_stop | tracked.touched_end_stop,
+    }
+
+
+def table(label: str, m: dict[str, np.ndarray]) -> None:
+    def stat(values, scale, unit):
+        return f"{np.median(values) * scale:.2f} / {np.max(values) * scale:.2f} {unit}"
+
+    n = m["stable"].size
+    print(f"\n### {label}\n")
+    print("| metric | median / worst | target |")
+    print("| --- | ---: | --- |")
+    print(f"| stabilised | {m['stable'].sum()} of {n} ({100 * m['stable'].mean():.0f} %) | 100 % |")
+    print(f"| settling from 10 cm (to 5 mm) | {stat(m['settling'], 1, 's')} | worst <= 2.0 s |")
+    print(f"| circle RMS (10 cm, 10 s) | {stat(m['circle'], 1e3, 'mm')} | worst <= 3 mm |")
+    print(f"| steady-state error (last 1 s) | {stat(m['steady'], 1e3, 'mm')} | <= 0.5 mm |")
+    print(f"| plate touched an end stop | {m['end_stop'].sum()} of {n} | |")
+    failed = np.flatnonzero(~m["stable"])
+    if failed.size:
+        print(f"\nnot stabilised: plants {', '.join(map(str, failed[:20]))}{' ...' if failed.size > 20 else ''}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plants", type=int, default=200, help="randomised plants")
+    parser.add_argument("--seed", type=int, default=15, help="sampler seed (the plants are reproducible)")
+    parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay designed for")
+    parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
+    args = parser.parse_args()
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
+    plants = sample_plants(PARAMS, args.plants, args.seed)
+    effects = not args.no_effects
+    what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
+    for design in (0.0, args.design_delay):
+        config = replace(CONTROLLER, delay=LoopDelays(design, 0.0))
+        began = time.perf_counter()
+        m = measure(plants, effects, config)
+        seconds = time.perf_counter() - began
+        table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), "
+              f"designed for {design * 1e3:g} ms: {seconds:.0f} s wall", m)
+
+
+if __name__ == "__main__":
+    main()
