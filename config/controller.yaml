@@ -11,6 +11,7 @@ controller:
     cpu_wakeup_latency: 0.0
     rate: 200.0                  # [Hz] control loop; the LQR is designed for 1/rate
     feedforward: true            # reference state and input from the trajectory's derivatives
+    law: lqr                     # lqr | mpc (switchable at run time: ros2 param set /controller law mpc)
     # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are
     # strong (1 V off neutral is 2.2 MPa/s of pressure slew), so a small voltage budget
     # keeps the plate loop near 30 rad/s: fast enough, quiet, and tolerant of delays.
@@ -46,3 +47,21 @@ controller:
       warmup: 0.1                # [s] estimator settles with neutral valves after a (re)start
       reference_timeout: 0.2     # [s] older set-points: hold the position, drop derivatives
       position_jump: 0.02        # [m] a touchscreen jump this large restarts the estimator
+    # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
+    # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
+    # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
+    mpc:
+      horizon: 30                # [periods] 0.15 s at 200 Hz; the LQR's cost-to-go beyond
+      max_angle: 0.1             # [rad] plate angle (soft), as limits.max_plate_angle in reference.yaml
+      edge_margin: 0.03          # [m] ball centre to plate edge (soft)
+      slew_rate: 0.0             # [V/s] valve voltage change (hard); 0 = no limit
+      slack_weight: 100.0        # [-] cost per unit of soft-limit violation (scaled units; 1e3 took twice the iterations)
+      tolerance: 1.0e-3          # [-] OSQP eps_abs and eps_rel
+      time_budget: 0.002         # [s] past this the period's command is the LQR's
+      bryson:
+        position: 0.01           # [m]
+        velocity: 0.2            # [m/s]
+        angle: 0.1               # [rad]
+        angular_rate: 2.0        # [rad/s]
+        pressure_difference: 2.0e+5  # [Pa]
+        voltage: 0.3             # [V]

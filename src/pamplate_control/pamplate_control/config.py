@@ -24,14 +24,24 @@ from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.law import ControlLaw, LqrLaw
 from pamplate_control.lqr import INPUT_SIZE, BrysonLimits, LqrDesign, bryson_weights, design_lqr, weight_matrix
+from pamplate_control.mpc import MpcLaw, MpcLimits
 
-#: Parameter groups made of one dataclass each: prefix -> class.
-GROUPS = {"bryson": BrysonLimits, "estimator": EstimatorConfig, "failsafe": FailsafeConfig}
+#: Parameter groups made of one dataclass each: prefix -> class (field: prefix with "_" for ".").
+GROUPS = {
+    "bryson": BrysonLimits,
+    "estimator": EstimatorConfig,
+    "failsafe": FailsafeConfig,
+    "mpc": MpcLimits,
+    "mpc.bryson": BrysonLimits,
+}
+#: The control laws (parameter ``law``).
+LAWS = ("lqr", "mpc")
 
 #: The other parameters: name -> (unit, description).
 SCALARS = {
     "rate": ("Hz", "control loop rate; the gains are designed for this period"),
     "feedforward": ("-", "add the reference state and input from the trajectory's derivatives"),
+    "law": ("-", "control law: lqr (gains from bryson.* or lqr.*) or mpc (mpc.*, its weights mpc.bryson.*)"),
 }
 #: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
 WEIGHTS = {
@@ -45,7 +55,7 @@ WEIGHTS = {
 
 def describe(name: str) -> tuple[str, str]:
     """(unit, description) of parameter ``name``."""
-    group, _, key = name.partition(".")
+    group, _, key = name.rpartition(".")
     if group in GROUPS:
         meta = {f.name: f.metadata for f in fields(GROUPS[group])}[key]
         return meta["unit"], meta["description"]
@@ -58,9 +68,12 @@ def describe(name: str) -> tuple[str, str]:
 class ControllerConfig:
     rate: float
     feedforward: bool
+    law: str
     bryson: BrysonLimits
     estimator: EstimatorConfig
     failsafe: FailsafeConfig
+    mpc: MpcLimits
+    mpc_bryson: BrysonLimits
     q: np.ndarray | None = None  # explicit weights, None: Bryson's rule
     r: np.ndarray | None = None
 
@@ -87,13 +100,18 @@ class ControllerConfig:
             raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
         if not isinstance(values["feedforward"], bool):
             raise ValueError(f"feedforward must be true or false, got {values['feedforward']!r}")
+        if values["law"] not in LAWS:
+            raise ValueError(f"law must be one of {', '.join(LAWS)}, got {values['law']!r}")
         groups = {}
         for prefix, group_cls in GROUPS.items():
             items = {f.name: values[f"{prefix}.{f.name}"] for f in fields(group_cls)}
             for name, value in items.items():
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise ValueError(f"{prefix}.{name} must be a number, got {value!r}")
-            groups[prefix] = group_cls(**{k: float(v) for k, v in items.items()})
+            try:
+                groups[prefix.replace(".", "_")] = group_cls(**{k: float(v) for k, v in items.items()})
+            except ValueError as error:
+                raise (error if str(error).startswith(f"{prefix}.") else ValueError(f"{prefix}: {error}")) from None
         explicit = {}
         for name, (size, _) in WEIGHTS.items():
             given = values.get(name)
@@ -101,7 +119,7 @@ class ControllerConfig:
                 explicit[name] = None if given is None else weight_matrix(given, size, name)
             except (TypeError, ValueError) as error:
                 raise ValueError(f"{name}: {error}") from None
-        return cls(float(rate), values["feedforward"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+        return cls(float(rate), values["feedforward"], values["law"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -145,7 +163,13 @@ def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
 
 def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
     """The control law of ``config`` on ``params``; ValueError naming the parameter if none."""
-    return LqrLaw(design(params, config))
+    if config.law == "lqr":
+        return LqrLaw(design(params, config))
+    try:
+        terminal = design_lqr(params, config.period, *bryson_weights(config.mpc_bryson))
+    except ValueError as error:
+        raise ValueError(f"mpc.bryson.*: {error}") from None
+    return MpcLaw(terminal, params, config.mpc)
 
 
 def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:

@@ -1,0 +1,260 @@
+"""Linear model predictive control on the ZOH model at the control rate, solved with OSQP.
+
+No ROS here. Each period :class:`MpcLaw` solves, over ``horizon`` periods from the state
+at the time the command takes effect (``LawInput.state``: the loop's predictor already
+covers the transport delay),
+
+    min  sum_k (x_k - r_k)' Q (x_k - r_k) + (u_k - f_k)' R (u_k - f_k) + (x_N - r_N)' P (x_N - r_N)
+         + slack_weight * (sum(s) + sum(s^2))
+    s.t. x_{k+1} = Ad x_k + Bd u_k,  x_0 = x_hat,
+         valve range (hard), |u_k - u_{k-1}| <= slew_rate * period (hard, if slew_rate > 0),
+         |theta_k| <= max_angle + s,  |position_k| <= half plate - edge_margin + s,  s >= 0,
+
+with (r_k, f_k) the reference preview and P the Riccati solution of the LQR design
+(``design``, gain K). The inputs are written as the LQR's plus a correction,
+u_k = f_k - K e_k + v_k with e_k = x_k - r_k: in these variables the cost is
+e_0' P e_0 + sum_k v_k' (R + Bd' P Bd) v_k (plus the reference's small mismatch with the
+model), as well conditioned as a QP can be, where the open-loop form (u_k free) on this
+open-loop unstable plant took OSQP 55-60 iterations even at rest. Without an active
+constraint v = 0: the first move is the LQR command. The QP is sparse (errors and
+corrections both variables), set up and factorised once per design; a period only
+updates its bounds and warm-starts from the previous solution shifted by one period. A
+solve not done within ``time_budget`` (OSQP's time limit), or failed, gives the LQR
+command and ``fell_back``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from pamplate_runtime.config import documented
+from pamplate_sim.plant import AXIS_X, AXIS_Y, PlantParams
+from scipy.linalg import solve_discrete_are
+
+from pamplate_control.law import LawInput, LawOutput
+from pamplate_control.lqr import LqrDesign
+
+ANGLE_STATES = (AXIS_X[2], AXIS_Y[2])
+POSITION_STATES = (AXIS_X[0], AXIS_Y[0])
+#: OSQP step size, fixed so the KKT matrix is factorised once per design (an adaptive one
+#: refactorises); from 10 cm on the linear model 0.3 needed at most 60 iterations, 0.03 595.
+RHO = 0.3
+#: [s] OSQP's time limit until the first solve (which is charged the factorisation) is done.
+SETUP_TIME_LIMIT = 1.0
+#: Iterations between OSQP's termination checks (default 25: a solve took 25 at least).
+CHECK_EVERY = 5
+
+
+@dataclass(frozen=True)
+class MpcLimits:
+    """The MPC's horizon, constraints and solver budget (its weights: ``mpc.bryson.*``)."""
+
+    horizon: float = documented("periods", "prediction horizon in control periods (an integer)")
+    max_angle: float = documented("rad", "plate angle limit (soft: a slack keeps the QP feasible)")
+    edge_margin: float = documented("m", "ball centre to plate edge, at least (soft)")
+    slew_rate: float = documented("V/s", "largest valve voltage change per second (hard); 0: no limit")
+    slack_weight: float = documented("-", "penalty per unit of violation of a soft limit (linear and squared)")
+    tolerance: float = documented("-", "OSQP absolute and relative tolerance (the QP is scaled by the weights)")
+    time_budget: float = documented("s", "longest solve; past it the LQR command is used for that period")
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not math.isfinite(value) or value < 0 or (value == 0 and name != "slew_rate"):
+                raise ValueError(f"mpc.{name} must be a positive number, got {value}")
+        if self.horizon != int(self.horizon):
+            raise ValueError(f"mpc.horizon must be a whole number of periods, got {self.horizon}")
+
+
+def _blocks(offset: int, count: int, size: int) -> np.ndarray:
+    """Indices of item k+1 for each item k of ``count`` blocks of ``size`` (the last kept)."""
+    item = np.minimum(np.arange(count) + 1, count - 1)
+    return (offset + item[:, None] * size + np.arange(size)).ravel()
+
+
+class MpcLaw:
+    """The QP above; ``command`` per period, ``reset`` for a cold start."""
+
+    name = "mpc"
+
+    def __init__(self, design: LqrDesign, params: PlantParams, limits: MpcLimits):
+        self.design, self.limits = design, limits
+        n, m, horizon = design.ad.shape[0], design.bd.shape[1], int(limits.horizon)
+        self._n, self._m, self._horizon = n, m, horizon
+        # Scaled variables (x = sx * xs, u = su * us): metres and pascals are ten decades apart.
+        q_diag, r_diag = np.diag(design.q), np.diag(design.r)
+        self._sx = np.where(q_diag > 0, 1.0 / np.sqrt(np.where(q_diag > 0, q_diag, 1.0)), 1.0)
+        self._su = 1.0 / np.sqrt(r_diag)
+        ad = design.ad * self._sx[None, :] / self._sx[:, None]
+        bd = design.bd * self._su[None, :] / self._sx[:, None]
+        qs = design.q * np.outer(self._sx, self._sx)
+        rs = design.r * np.outer(self._su, self._su)
+        try:
+            ps = solve_discrete_are(ad, bd, qs, rs)
+        except (ValueError, np.linalg.LinAlgError) as error:
+            raise ValueError(f"mpc: no terminal cost (Riccati equation): {error}") from None
+        self._qs, self._rs, self._ps = qs, rs, ps
+        # K from this P (as control.dlqr's, to its precision): with it, v = 0 is the LQR exactly.
+        self._gain = np.linalg.solve(rs + bd.T @ ps @ bd, bd.T @ ps @ ad)
+        self._ad, self._bd = ad, bd
+        closed = ad - bd @ self._gain
+        self._powers = np.array([np.linalg.matrix_power(closed, k) for k in range(horizon + 1)])
+
+        # Variables: e_0..e_N, v_0..v_{N-1}, a slack per soft limit, axis and step (one per
+        # limit for the whole horizon took twice the iterations).
+        nx, nu = (horizon + 1) * n, horizon * m
+        half = (params.plate_width / 2 - limits.edge_margin, params.plate_length / 2 - limits.edge_margin)
+        if min(half) <= 0:
+            raise ValueError(f"mpc.edge_margin {limits.edge_margin} m leaves no room on the plate")
+        soft = [(ANGLE_STATES, limits.max_angle), (POSITION_STATES, half)]
+        self._soft_states = [state for states, _ in soft for state in states]
+        per_step = len(self._soft_states)
+        ns = horizon * per_step
+        size = nx + nu + ns
+        self._e_slice, self._v_slice = slice(0, nx), slice(nx, nx + nu)
+
+        # Cost of (e, v): e'(Q + K'RK)e - 2 e'K'R v + v'R v per stage, e_N' P e_N at the end.
+        gain_t_r = self._gain.T @ rs
+        errors = sp.block_diag([sp.kron(sp.eye(horizon), qs + gain_t_r @ self._gain), ps])
+        cross = sp.vstack([sp.kron(sp.eye(horizon), -gain_t_r), sp.csr_matrix((n, nu))])
+        corrections = sp.kron(sp.eye(horizon), rs)
+        slacks = limits.slack_weight * sp.eye(ns)
+        cost = sp.bmat([[errors, cross, None], [cross.T, corrections, None], [None, None, slacks]])
+        cost = sp.triu(cost, format="csc")  # OSQP takes the upper triangle
+        self._q = np.zeros(size)
+        self._q[nx + nu :] = limits.slack_weight
+
+        # Constraint blocks (matrix, steps): each step's rows alike, for the shift.
+        def padded(*columns):
+            matrix = sp.hstack(columns)
+            return sp.hstack([matrix, sp.csr_matrix((matrix.shape[0], size - matrix.shape[1]))])
+
+        first_n = sp.hstack([sp.eye(horizon), sp.csr_matrix((horizon, 1))])  # e_0..e_{N-1} of e_0..e_N
+        inputs = padded(sp.kron(first_n, -self._gain), sp.kron(sp.eye(horizon), sp.eye(m)))  # u_k - f_k
+        blocks = [  # the model: -e_0 = -(x_hat - r_0); Acl e_k + Bd v_k - e_{k+1} = -d_k
+            (padded(sp.kron(sp.eye(horizon + 1), -sp.eye(n)) + sp.kron(sp.eye(horizon + 1, k=-1), closed),
+                    sp.kron(sp.vstack([sp.csr_matrix((1, horizon)), sp.eye(horizon)]), bd)), horizon + 1),
+            (inputs, horizon),  # valve range
+        ]
+        self._slew_step = limits.slew_rate * design.period / self._su
+        self._soft_block = 3 if limits.slew_rate > 0 else 2  # index of the soft limits' first block
+        if limits.slew_rate > 0:  # u_0 - u_applied, u_k - u_{k-1}
+            blocks.append((sp.kron(sp.eye(horizon) - sp.eye(horizon, k=-1), sp.eye(m)) @ inputs, horizon))
+        pick = sp.csr_matrix((np.ones(per_step), (np.arange(per_step), self._soft_states)), shape=(per_step, n))
+        value = sp.hstack([sp.csr_matrix((ns, n)), sp.kron(sp.eye(horizon), pick)])  # on e_1..e_N
+        slack = sp.hstack([sp.csr_matrix((ns, nu)), sp.eye(ns)])
+        blocks += [(padded(value, -slack), horizon), (padded(value, slack), horizon)]  # soft limits
+        blocks.append((padded(sp.csr_matrix((ns, nx + nu)), sp.eye(ns)), horizon))  # slacks >= 0
+        constraints = sp.vstack([a for a, _ in blocks], format="csc")
+        self._rows = np.cumsum([0] + [a.shape[0] for a, _ in blocks])
+        self._bound = np.concatenate([np.broadcast_to(b, len(states)) for states, b in soft]) / self._sx[
+            self._soft_states
+        ]
+        self._u_low = (params.valve_min_voltage - params.valve_neutral_voltage) / self._su
+        self._u_high = (params.valve_max_voltage - params.valve_neutral_voltage) / self._su
+        self._lower = np.zeros(constraints.shape[0])
+        self._upper = np.zeros(constraints.shape[0])
+        self._lower[self._rows[-2] :], self._upper[self._rows[-2] :] = 0.0, np.inf
+        soft_rows = self._rows[self._soft_block :]
+        self._lower[soft_rows[0] : soft_rows[1]] = -np.inf
+        self._upper[soft_rows[1] : soft_rows[2]] = np.inf
+        # Every constraint but the model and the slacks' signs: what ``constraint_active`` reports.
+        self._active_rows = slice(self._rows[1], self._rows[-2])
+        self._shift_y = np.concatenate(
+            [_blocks(self._rows[i], steps, a.shape[0] // steps) for i, (a, steps) in enumerate(blocks)]
+        )
+        self._shift_x = np.concatenate(
+            [_blocks(0, horizon + 1, n), _blocks(nx, horizon, m), _blocks(nx + nu, horizon, per_step)]
+        )
+        self._offsets = np.arange(horizon + 1) * design.period
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._solver = osqp.OSQP()
+        try:
+            self._solver.setup(
+                cost,
+                self._q,
+                constraints,
+                self._lower,
+                self._upper,
+                eps_abs=limits.tolerance,
+                eps_rel=limits.tolerance,
+                time_limit=SETUP_TIME_LIMIT,  # the first solve's run time includes the setup
+                max_iter=4000,
+                check_termination=CHECK_EVERY,
+                rho=RHO,
+                adaptive_rho=False,
+                polishing=False,
+                verbose=False,
+            )
+        except (ValueError, osqp.OSQPException) as error:
+            raise ValueError(f"mpc: OSQP refused the problem: {error}") from None
+        self._check_equilibrium()
+        self._solver.update_settings(time_limit=limits.time_budget)
+
+    def _check_equilibrium(self) -> None:
+        """A design that cannot even hold the ball still at the centre is refused."""
+        zero = np.zeros(self._n)
+        out = self.command(LawInput(zero, zero, np.zeros(self._m), np.zeros(self._m), self._hold(zero)))
+        self.reset()
+        if out.fell_back or not np.allclose(out.u, 0.0, atol=1e-3):
+            raise ValueError(f"mpc: the QP does not solve at the equilibrium (u {out.u}, fell back {out.fell_back})")
+
+    def _hold(self, x_ref: np.ndarray):
+        def preview(offsets):
+            return np.tile(x_ref, (len(offsets), 1)), np.zeros((len(offsets), self._m))
+
+        return preview
+
+    def reset(self) -> None:
+        self._previous = None
+
+    def _bounds(self, law_input: LawInput, x_ref: np.ndarray, u_ff: np.ndarray, e0: np.ndarray) -> None:
+        """This period's bounds (scaled): the initial error, the reference's model mismatch,
+        the valve range and slew around the feedforward, the soft limits around the reference."""
+        n, rows = self._n, self._rows
+        lower, upper = self._lower, self._upper
+        mismatch = x_ref[:-1] @ self._ad.T + u_ff @ self._bd.T - x_ref[1:]  # d_k
+        lower[:n] = upper[:n] = -e0
+        lower[n : rows[1]] = upper[n : rows[1]] = -mismatch.ravel()
+        lower[rows[1] : rows[2]] = (self._u_low - u_ff).ravel()
+        upper[rows[1] : rows[2]] = (self._u_high - u_ff).ravel()
+        block = self._soft_block
+        if block == 3:  # with a slew limit: u_k - u_{k-1}, u_{-1} the command applied
+            change = np.diff(u_ff, axis=0, prepend=(law_input.applied / self._su)[None, :])
+            lower[rows[2] : rows[3]] = (-self._slew_step - change).ravel()
+            upper[rows[2] : rows[3]] = (self._slew_step - change).ravel()
+        reference = x_ref[1:, self._soft_states]
+        upper[rows[block] : rows[block + 1]] = (self._bound - reference).ravel()
+        lower[rows[block + 1] : rows[block + 2]] = (-self._bound - reference).ravel()
+
+    def command(self, law_input: LawInput) -> LawOutput:
+        started = time.perf_counter()
+        horizon = self._horizon
+        x_ref, u_ff = law_input.preview(self._offsets)
+        x_ref = x_ref / self._sx
+        u_ff = u_ff[:horizon] / self._su
+        e0 = law_input.state / self._sx - x_ref[0]
+        self._bounds(law_input, x_ref, u_ff, e0)
+        self._solver.update(l=self._lower, u=self._upper)
+        if self._previous is None:  # the LQR's own prediction
+            start = np.zeros_like(self._q)
+            start[self._e_slice] = (self._powers @ e0).ravel()
+            self._solver.warm_start(x=start, y=np.zeros_like(self._lower))
+        else:
+            z, y = self._previous
+            self._solver.warm_start(x=z[self._shift_x], y=y[self._shift_y])
+        result = self._solver.solve(raise_error=False)
+        iterations = int(result.info.iter)
+        if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
+            self._previous = None
+            lqr = law_input.feedforward - self.design.gain @ (law_input.state - law_input.reference)
+            return LawOutput(lqr, time.perf_counter() - started, iterations, False, True)
+        self._previous = (result.x.copy(), result.y.copy())
+        v0 = result.x[self._v_slice.start : self._v_slice.start + self._m]
+        u = (u_ff[0] - self._gain @ e0 + v0) * self._su
+        active = bool(np.any(result.y[self._active_rows] != 0.0))
+        return LawOutput(u, time.perf_counter() - started, iterations, active, False)
