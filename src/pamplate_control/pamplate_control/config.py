@@ -119,7 +119,8 @@ class ControllerConfig:
                 explicit[name] = None if given is None else weight_matrix(given, size, name)
             except (TypeError, ValueError) as error:
                 raise ValueError(f"{name}: {error}") from None
-        return cls(float(rate), values["feedforward"], values["law"], q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+        law = values["law"]
+        return cls(float(rate), values["feedforward"], law, q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
 
 
 def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

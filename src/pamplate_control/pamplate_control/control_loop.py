@@ -194,34 +194,38 @@ class ControlLoop:
     def _reference_fresh(self, now: float) -> bool:
         return self._reference is None or now - self._reference[0] <= self.config.reference_timeout
 
-    def _reference_at(self, now: float) -> np.ndarray:
-        """The set-point carried forward to ``now`` (Taylor series); held still once stale."""
+    def _reference_at(self, now):
+        """The set-point carried forward to ``now`` (Taylor series); held still once stale.
+
+        ``now`` may be an array of times (shape (n,)): then (n, ORDER+1, 2), for the preview.
+        """
+        now = np.asarray(now, dtype=float)
         if self._reference is None:
-            return np.zeros((ORDER + 1, 2))
+            return np.zeros((*now.shape, ORDER + 1, 2))
         stamp, d = self._reference
-        if not self._reference_fresh(now):
-            held = np.zeros_like(d)
-            held[0] = d[0]
-            return held
+        held = np.zeros_like(d)
+        held[0] = d[0]
         # derivative k at now: sum over j >= k of d[j] h^(j-k) / (j-k)!
-        terms = max(0.0, now - stamp) ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL
-        return (terms * _TAYLOR_UPPER) @ d
+        h = np.maximum(0.0, now - stamp)[..., None, None]
+        carried = (h**_TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER) @ d
+        fresh = (now - stamp <= self.config.reference_timeout)[..., None, None]
+        return np.where(fresh, carried, held)
 
     def _preview(self, now: float):
         """The reference over a horizon from ``now``, carried forward as in :meth:`_reference_at`."""
 
         def preview(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            pairs = [self._reference_state(self._reference_at(now + offset)) for offset in np.asarray(offsets)]
-            return np.array([x for x, _ in pairs]), np.array([u for _, u in pairs])
+            return self._reference_state(self._reference_at(now + np.asarray(offsets, dtype=float)))
 
         return preview
 
     def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x_ref, u_ff) for ``derivatives`` (..., ORDER+1, 2)."""
         if self.use_feedforward:
             return self.feedforward.reference(derivatives)
-        x_ref = np.zeros(self.estimator.x.size)
-        x_ref[list(POSITION_STATES)] = derivatives[0]
-        return x_ref, np.zeros(2)
+        x_ref = np.zeros((*derivatives.shape[:-2], self.estimator.x.size))
+        x_ref[..., list(POSITION_STATES)] = derivatives[..., 0, :]
+        return x_ref, np.zeros((*derivatives.shape[:-2], 2))
 
     def _hold_neutral(self, dt: float, faults: int, reasons: list[str]) -> Command:
         """Valves neutral through a sensor outage; the estimator keeps predicting from the

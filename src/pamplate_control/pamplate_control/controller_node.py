@@ -25,8 +25,8 @@ from pamplate_control.node_parameters import current, declare, installed_default
 from pamplate_control.timing import LoopTiming
 from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
 
-#: Parameters whose change only needs new gains; any other change restarts the estimator.
-GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward")
+#: Parameters whose change only needs a new law (gains, MPC); any other restarts the estimator.
+GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward", "law", "mpc.")
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 
 
@@ -70,8 +70,11 @@ class ControllerNode(Node):
         self.timing = LoopTiming()
         self._timer = self.create_timer(self.config.period, self._tick)
         self._diagnostics_due = 0.0
+        self._fallbacks = 0  # periods in which the MPC gave way to the LQR command
         poles = np.abs(self.loop.design.closed_loop_poles).max()
-        self.get_logger().info(f"LQR at {self.config.rate:g} Hz, closed-loop |z| max {poles:.4f}")
+        self.get_logger().info(
+            f"{self.loop.law.name} at {self.config.rate:g} Hz, LQR closed-loop |z| max {poles:.4f}"
+        )
 
     # Parameters ---------------------------------------------------------------------
 
@@ -110,7 +113,9 @@ class ControllerNode(Node):
             self.timing.restart()
         self.config = config
         poles = np.abs(self.loop.design.closed_loop_poles).max()
-        self.get_logger().info(f"new controller in use: {config.rate:g} Hz, closed-loop |z| max {poles:.4f}")
+        self.get_logger().info(
+            f"new controller in use: {self.loop.law.name} at {config.rate:g} Hz, LQR closed-loop |z| max {poles:.4f}"
+        )
 
     def _plant_changed(self, plant) -> None:
         try:
@@ -162,6 +167,7 @@ class ControllerNode(Node):
             status.iterations = command.law.iterations
             status.constraint_active = command.law.constraint_active
             status.fell_back = command.law.fell_back
+            self._fallbacks += command.law.fell_back
         self._status.publish(status)
         if command.estimate is not None:
             estimate = PlateState(**{name: float(v) for name, v in zip(STATE_NAMES, command.estimate, strict=True)})
@@ -200,6 +206,8 @@ class ControllerNode(Node):
         status.values += [
             KeyValue(key="rate [Hz]", value=f"{self.config.rate:g}"),
             KeyValue(key="commands sent", value=str(self._sequence)),
+            KeyValue(key="control law", value=self.loop.law.name),
+            KeyValue(key="MPC fallbacks to LQR", value=str(self._fallbacks)),
             KeyValue(key="gyro bias estimate x [rad/s]", value=f"{bias[0]:.5f}"),
             KeyValue(key="gyro bias estimate y [rad/s]", value=f"{bias[1]:.5f}"),
         ]

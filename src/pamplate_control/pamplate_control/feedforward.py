@@ -34,9 +34,9 @@ class Feedforward:
     input_gain: np.ndarray  # (ORDER+1, 2, 2): u_ff = sum_k input_gain[k] @ p^(k)
 
     def reference(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x_ref (10,), u_ff (2,) [V off neutral]) for ``derivatives`` (ORDER+1, 2)."""
+        """(x_ref (..., 10), u_ff (..., 2) [V off neutral]) for ``derivatives`` (..., ORDER+1, 2)."""
         d = np.asarray(derivatives, dtype=float)
-        return np.einsum("kij,kj->i", self.state_gain, d), np.einsum("kij,kj->i", self.input_gain, d)
+        return np.einsum("kij,...kj->...i", self.state_gain, d), np.einsum("kij,...kj->...i", self.input_gain, d)
 
 
 def _reciprocal_series(n: np.ndarray) -> np.ndarray:
