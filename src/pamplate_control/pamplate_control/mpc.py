@@ -231,6 +231,14 @@ class MpcLaw:
         upper[rows[block] : rows[block + 1]] = (self._bound - reference).ravel()
         lower[rows[block + 1] : rows[block + 2]] = (-self._bound - reference).ravel()
 
+    def _hard_range(self, applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[V off neutral] the valve range, within the slew limit of the command applied."""
+        low, high = self._u_low * self._su, self._u_high * self._su
+        if self._soft_block == 3:
+            step = self._slew_step * self._su
+            low, high = np.maximum(low, applied - step), np.minimum(high, applied + step)
+        return low, high
+
     def command(self, law_input: LawInput) -> LawOutput:
         started = time.perf_counter()
         horizon = self._horizon
@@ -256,5 +264,6 @@ class MpcLaw:
         self._previous = (result.x.copy(), result.y.copy())
         v0 = result.x[self._v_slice.start : self._v_slice.start + self._m]
         u = (u_ff[0] - self._gain @ e0 + v0) * self._su
+        u = np.clip(u, *self._hard_range(law_input.applied))  # exact, not just to OSQP's tolerance
         active = bool(np.any(result.y[self._active_rows] != 0.0))
         return LawOutput(u, time.perf_counter() - started, iterations, active, False)

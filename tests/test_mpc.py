@@ -1,0 +1,127 @@
+"""The MPC law on its own (no loop, no ROS): LQR when unconstrained, its limits, its fallback."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pamplate_control.config import build_law, load_controller_config
+from pamplate_control.feedforward import feedforward_from_model
+from pamplate_control.law import LawInput, LqrLaw
+from pamplate_control.mpc import MpcLaw
+from pamplate_sim.plant import load_plant_params
+from ros_processes import CONFIG
+
+PARAMS = load_plant_params(CONFIG / "plant.yaml")
+CONFIG_MPC = replace(load_controller_config(CONFIG / "controller.yaml"), law="mpc")
+THETA = (4, 6)
+X0, U0 = np.zeros(10), np.zeros(2)  # the centre, neutral valves (read only)
+
+
+def mpc_law(params=PARAMS, **limits) -> MpcLaw:
+    """The configured MPC; a generous time budget unless given (solve times are not tested here)."""
+    limits.setdefault("time_budget", 1.0)
+    return build_law(params, replace(CONFIG_MPC, mpc=replace(CONFIG_MPC.mpc, **limits)))
+
+
+def holding(x_ref, u_ff=U0):
+    """A preview of a reference that stays at (x_ref, u_ff)."""
+    return lambda offsets: (np.tile(x_ref, (len(offsets), 1)), np.tile(u_ff, (len(offsets), 1)))
+
+
+def linear_run(law, x0, steps, x_ref=X0, u_ff=U0, params=PARAMS):
+    """The law on its own linear ZOH model (the valve range applied as the loop does): outputs, states."""
+    d = law.design
+    low, high = params.valve_min_voltage - 5.0, params.valve_max_voltage - 5.0
+    x, applied, outputs, states = np.array(x0, float), np.zeros(2), [], []
+    for _ in range(steps):
+        out = law.command(LawInput(x.copy(), x_ref, u_ff, applied.copy(), holding(x_ref, u_ff)))
+        applied = np.clip(out.u, low, high)
+        x = d.ad @ x + d.bd @ applied
+        outputs.append(out)
+        states.append(x)
+    return outputs, np.array(states)
+
+
+def static_reference(law, position):
+    """x_ref and u_ff of a ball held still at ``position`` (x, y): an equilibrium of the model."""
+    feedforward = feedforward_from_model(law.design.a, law.design.b)
+    derivatives = np.zeros((5, 2))
+    derivatives[0] = position
+    return feedforward.reference(derivatives)
+
+
+@pytest.mark.parametrize("position", [(0.0, 0.0), (0.05, -0.03)])
+def test_unconstrained_it_gives_the_lqr_command(position):
+    """Near the reference nothing is active: every period's command is the LQR's, warm starts included."""
+    law = mpc_law(tolerance=1e-6)
+    lqr = LqrLaw(law.design)
+    x_ref, u_ff = static_reference(law, position)
+    x0 = x_ref.copy()
+    x0[[0, 2]] += (0.01, -0.008)
+    x0[[1, 5]] += (0.02, -0.05)
+    outputs, states = linear_run(law, x0, 60, x_ref, u_ff)
+    x = np.vstack([x0, states[:-1]])
+    for out, state in zip(outputs, x, strict=True):
+        expected = lqr.command(LawInput(state, x_ref, u_ff, np.zeros(2), holding(x_ref, u_ff))).u
+        assert not out.fell_back and not out.constraint_active
+        np.testing.assert_allclose(out.u, expected, atol=1e-4)  # [V], OSQP at 1e-6 (scaled)
+    assert np.abs(outputs[0].u - u_ff).max() > 0.05  # a real correction, not a trivially zero command
+
+
+def test_from_far_it_holds_the_plate_angle_where_the_lqr_passes_it():
+    law = mpc_law()
+    x0 = np.zeros(10)
+    x0[0] = 0.1
+    outputs, states = linear_run(law, x0, 200)
+    lqr_outputs, lqr_states = linear_run(LqrLaw(law.design), x0, 200)
+    assert np.abs(lqr_states[:, THETA]).max() > 0.15  # this LQR alone tilts far past the limit
+    assert np.abs(states[:, THETA]).max() <= law.limits.max_angle * 1.01  # soft: within 1 %
+    assert any(o.constraint_active for o in outputs)
+    assert not any(o.fell_back for o in outputs)
+    assert np.abs(states[-1, [0, 2]]).max() < 0.005  # and it still gets there (1 s)
+
+
+def test_valve_range_and_slew_hold_under_saturation():
+    """A narrow valve (+-0.5 V) and a slew limit: the LQR asks for more, the MPC never does."""
+    narrow = replace(PARAMS, valve_min_voltage=4.5, valve_max_voltage=5.5)
+    slew = 40.0  # [V/s]: 0.2 V per period
+    law = mpc_law(narrow, slew_rate=slew)
+    x0 = np.zeros(10)
+    x0[0], x0[2] = 0.1, -0.06
+    outputs, states = linear_run(law, x0, 300, params=narrow)
+    u = np.array([o.u for o in outputs])
+    lqr_first = LqrLaw(law.design).command(LawInput(x0, X0, U0, U0, holding(X0))).u
+    assert np.abs(lqr_first).max() > 1.0  # the unconstrained command would saturate
+    assert np.abs(u).max() <= 0.5 + 1e-12  # hard
+    assert np.abs(np.diff(np.vstack([np.zeros(2), u]), axis=0)).max() <= slew * law.design.period + 1e-12
+    assert np.abs(u).max() > 0.49  # and used
+    assert not any(o.fell_back for o in outputs)
+    assert np.abs(states[:, THETA]).max() <= law.limits.max_angle * 1.01
+    assert np.abs(states[-1, [0, 2]]).max() < 0.01
+
+
+def test_out_of_time_it_falls_back_to_the_lqr_command():
+    law = mpc_law(time_budget=1e-9)
+    x0 = np.zeros(10)
+    x0[0] = 0.05
+    out = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
+    assert out.fell_back
+    expected = LqrLaw(law.design).command(LawInput(x0, X0, U0, U0, holding(X0))).u
+    np.testing.assert_array_equal(out.u, expected)
+    in_time = mpc_law().command(LawInput(x0, X0, U0, U0, holding(X0)))
+    assert not in_time.fell_back and in_time.iterations > 0
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (dict(mpc=dict(edge_margin=0.2)), "mpc.edge_margin 0.2 m leaves no room"),
+        (dict(mpc=dict(horizon=10.5)), "mpc.horizon must be a whole number"),
+        (dict(mpc=dict(time_budget=0.0)), "mpc.time_budget must be a positive"),
+        (dict(mpc_bryson=dict(voltage=-1.0)), "bryson.voltage must be a positive"),
+    ],
+)
+def test_a_bad_design_is_refused_with_the_reason(change, reason):
+    with pytest.raises(ValueError, match=reason):
+        config = replace(CONFIG_MPC, **{k: replace(getattr(CONFIG_MPC, k), **v) for k, v in change.items()})
+        build_law(PARAMS, config)
