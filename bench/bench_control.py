@@ -137,21 +137,28 @@ def stolen_cpu_time() -> float:
     return int(fields[8]) / os.sysconf("SC_CLK_TCK")
 
 
-def node_timing(seconds: float, domain: int) -> dict:
-    """Start simulator and controller (real time), collect the controller's own timing report."""
+def node_timing(seconds: float, domain: int, law: str = "lqr", place_every: float = 0.0) -> dict:
+    """Start simulator and controller (real time), collect the controller's own timing report
+    and the law's solve times from controller/status; ``place_every`` [s] > 0 puts the ball
+    down 10 cm off centre that often (alternating sides), so that the MPC's limits bind."""
     import pamplate_topics as topics
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from ros_processes import isolated_env, start
 
+    from pamplate_msgs.srv import PlaceBall
+
     env = isolated_env(domain)
-    processes = [start("pamplate_sim", "simulator", env=env), start("pamplate_control", "controller", env=env)]
+    processes = [
+        start("pamplate_sim", "simulator", env=env),
+        start("pamplate_control", "controller", "--ros-args", "-p", f"law:={law}", env=env),
+    ]
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node("bench_control_probe", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    report, stamps = {}, []
+    report, stamps, solves = {}, [], []
 
     def on_diagnostics(msg):
         for status in msg.status:
@@ -165,14 +172,26 @@ def node_timing(seconds: float, domain: int) -> dict:
         lambda m: stamps.append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9),
         topics.VALVE_COMMAND.qos,
     )
+    node.create_subscription(
+        topics.CONTROLLER_STATUS.type,
+        topics.CONTROLLER_STATUS.name,
+        lambda m: solves.append((m.solve_time, m.fell_back, m.constraint_active)) if m.controller == law else None,
+        topics.CONTROLLER_STATUS.qos,
+    )
+    place = node.create_client(PlaceBall, topics.SIM_PLACE_BALL[0])
     try:
         deadline = time.monotonic() + 60
         while not stamps and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         stamps.clear()
+        solves.clear()
         stolen = stolen_cpu_time()
         end = time.monotonic() + seconds
+        next_place, side = time.monotonic(), 1.0
         while time.monotonic() < end:
+            if place_every > 0 and time.monotonic() >= next_place:
+                place.call_async(PlaceBall.Request(x=0.1 * side, y=0.0))
+                next_place, side = next_place + place_every, -side
             executor.spin_once(timeout_sec=0.05)
         stolen = stolen_cpu_time() - stolen
     finally:
@@ -188,8 +207,14 @@ def node_timing(seconds: float, domain: int) -> dict:
         rclpy.shutdown(context=context)
     periods = np.diff(np.array(stamps)) if len(stamps) > 2 else np.array([np.nan])
     measured = {f"{name} [ms]": float(report.get(f"{key} [ms]", "nan")) for name, key in REPORTED.items()}
+    solve = np.array([t for t, _, _ in solves] or [np.nan]) * 1e3
     return {
         **measured,
+        "law solve median [ms]": float(np.median(solve)),
+        "law solve p99 [ms]": float(np.percentile(solve, 99)),
+        "law solve max [ms]": float(solve.max()),
+        "law fallbacks / periods": f"{sum(f for _, f, _ in solves)} / {len(solves)}",
+        "periods with a limit active": sum(a for _, _, a in solves),
         "stamp period median [ms]": float(np.median(periods) * 1e3),
         "stamp period p99 [ms]": float(np.percentile(periods, 99) * 1e3),
         "commands seen": len(stamps),

@@ -52,7 +52,7 @@ controller:
     # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
     mpc:
       horizon: 30                # [periods] 0.15 s at 200 Hz; the LQR's cost-to-go beyond
-      max_angle: 0.1             # [rad] plate angle (soft), as limits.max_plate_angle in reference.yaml
+      max_angle: 0.095           # [rad] plate angle (soft); 5 % under the 0.1 rad of reference.yaml for the model error
       edge_margin: 0.03          # [m] ball centre to plate edge (soft)
       slew_rate: 0.0             # [V/s] valve voltage change (hard); 0 = no limit
       slack_weight: 100.0        # [-] cost per unit of soft-limit violation (scaled units; 1e3 took twice the iterations)

@@ -5,6 +5,8 @@
 #   parameters  per-node parameter overrides at start-up (on top of config/<node>.yaml)
 #   events      at [s]: place_ball {x, y, vx, vy} [m, m/s] | push {dx, dy, dvx, dvy} [m, m/s]
 #               | reset {} | set_parameters {node, parameters}
+# comparisons: name -> scenarios (the same experiment, one setting changed): after they ran,
+# a side-by-side table and an overlay figure in <out>/compare-<name>.
 defaults:
   mode: sim
 
@@ -52,3 +54,26 @@ scenarios:
       simulator: {plant.ball_mass: 0.0871}
     events:
       - {at: 0.5, place_ball: {x: -0.08, y: 0.05}}
+
+  # The two control laws on the same placements and circle (controller parameter `law`):
+  # `experiments --only law_lqr law_mpc` runs both and compares them (comparisons: below).
+  law_lqr: &law_comparison
+    description: LQR; placed 10 cm off centre, then diagonally, then the circle
+    duration: 28.0
+    parameters:
+      reference: {trajectory: center}
+      controller: {law: lqr}
+    events:
+      - {at: 0.5, place_ball: {x: 0.1, y: 0.0}}
+      - {at: 5.0, place_ball: {x: -0.07, y: 0.07}}
+      - {at: 10.0, set_parameters: {node: reference, parameters: {trajectory: circle}}}
+
+  law_mpc:
+    <<: *law_comparison
+    description: MPC; placed 10 cm off centre, then diagonally, then the circle
+    parameters:
+      reference: {trajectory: center}
+      controller: {law: mpc}
+
+comparisons:
+  laws: [law_lqr, law_mpc]

@@ -5,7 +5,9 @@
     experiments --file my.yaml --out runs/sweep1
 
 Each scenario runs as its own launcher process (``launch --scenario NAME --record
-OUT/NAME``); the summary table (Markdown and JSON) goes to OUT.
+OUT/NAME``); the summary table (Markdown and JSON) goes to OUT. A ``comparisons:`` group
+of the file (name: [scenario, ...], the same experiment under different settings) whose
+scenarios all ran gets OUT/compare-NAME: a side-by-side table and an overlay figure.
 """
 
 from __future__ import annotations
@@ -17,8 +19,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import yaml
+
 from pamplate_bringup.launcher import default_config_dir, default_run_dir
 from pamplate_bringup.processes import executable
+from pamplate_bringup.report import ReportError, write_comparison
 from pamplate_bringup.scenario import ScenarioError, load_scenarios
 
 #: Summary columns: (title, path into metrics.json, scale, digits).
@@ -73,6 +78,31 @@ def summary_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def load_comparisons(path: Path, scenarios) -> dict[str, list[str]]:
+    """The ``comparisons:`` groups of an experiments file (each names two or more scenarios)."""
+    groups = (yaml.safe_load(Path(path).read_text()) or {}).get("comparisons") or {}
+    if not isinstance(groups, dict):
+        raise ScenarioError(f"{path}: comparisons must map a name to a list of scenarios")
+    for name, members in groups.items():
+        if not isinstance(members, list) or len(members) < 2 or any(m not in scenarios for m in members):
+            raise ScenarioError(f"{path}: comparison {name} needs two or more of the scenarios {list(scenarios)}")
+    return {str(k): [str(m) for m in v] for k, v in groups.items()}
+
+
+def write_comparisons(groups: dict[str, list[str]], rows: list[dict], out: Path) -> None:
+    """A comparison for every group whose scenarios all ran successfully."""
+    ok = {row["scenario"] for row in rows if row["exit_code"] == 0}
+    for name, members in groups.items():
+        if not set(members) <= ok:
+            continue
+        try:
+            written = write_comparison({m: out / m / "bag" for m in members}, out / f"compare-{name}")
+        except ReportError as error:
+            print(f"[experiments] comparison {name}: {error}", flush=True)
+            continue
+        print(f"[experiments] comparison {name}: {written}", flush=True)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="experiments", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -84,6 +114,7 @@ def main(argv=None) -> int:
     path = args.file or default_config_dir() / "experiments.yaml"
     try:
         scenarios = load_scenarios(path)
+        comparisons = load_comparisons(path, scenarios)
         names = args.only or list(scenarios)
         unknown = [n for n in names if n not in scenarios]
         if unknown:
@@ -117,6 +148,7 @@ def main(argv=None) -> int:
     (out / "summary.md").write_text(f"# Experiments from `{path}`\n\n{table}")
     (out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
     print(table, flush=True)
+    write_comparisons(comparisons, rows, out)
     print(f"[experiments] summary: {out / 'summary.md'} and summary.json", flush=True)
     return 0 if all(r["exit_code"] == 0 for r in rows) and not interrupted else 1
 

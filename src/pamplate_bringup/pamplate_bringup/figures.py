@@ -155,3 +155,33 @@ def plate_size_from(config_text: str | None) -> tuple[float, float] | None:
                 return float(plant["plate_width"]), float(plant["plate_length"])
     return None
 
+
+def write_overlay(runs: dict[str, ExperimentData], directory: Path) -> list[Path]:
+    """The same experiment under several controllers, overlaid: ball x and y against the
+    reference, plate angle and valve x over time (``runs``: label -> data)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(11, 10))
+    first = next(iter(runs.values()))
+    ref = first.series["reference"]
+    for ax, axis in zip(axes[:2], ("x", "y"), strict=True):
+        ax.plot(ref.t, ref[axis] * 1e3, "--", color="0.4", label="reference")
+        ax.set_ylabel(f"{axis} [mm]")
+    for label, data in runs.items():
+        _, t, xy = ball_position(data)
+        for ax, column in zip(axes[:2], (0, 1), strict=True):
+            ax.plot(t, xy[:, column] * 1e3, linewidth=1, label=label)
+        true = data.series.get("true")
+        if true is not None and len(true):
+            axes[2].plot(true.t, true["theta_x"], linewidth=1, label=f"{label} theta_x")
+        valve = data.series.get("valve")
+        if valve is not None and len(valve):
+            axes[3].plot(valve.t, valve["valve_x"], linewidth=1, label=label)
+    axes[2].set_ylabel("plate angle [rad]")
+    axes[3].set_ylabel("valve x [V]")
+    axes[3].set_xlabel("time [s]")
+    _events(axes[0], first)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small")
+    fig.suptitle(" vs ".join(runs))
+    return _save(fig, directory, "overlay")

@@ -1,7 +1,8 @@
 """``report BAG``: figures (PNG, PDF) and metrics (Markdown, JSON) of a recorded experiment.
 
 A bag whose recorder was killed (no metadata.yaml) is first recovered in place up to
-its last complete chunk.
+its last complete chunk. ``report --compare BAG BAG ...``: the same experiment run
+under several controllers, side by side (a table and an overlay figure).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 from pamplate_bringup import analysis
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.bag_writer import is_complete, recover
-from pamplate_bringup.figures import plate_size_from, write_figures
+from pamplate_bringup.figures import plate_size_from, write_figures, write_overlay
 
 
 class ReportError(Exception):
@@ -133,9 +134,53 @@ def write_report(bag: Path, out: Path, options: analysis.Options | None = None) 
     return Written(md, js, figures, result)
 
 
+#: Comparison rows: (title, metrics -> value or None, scale, digits).
+COMPARED = (
+    ("settling [s]", lambda m: m["settling"].get("settling_time_s"), 1.0, 2),
+    ("overshoot [mm]", lambda m: m["settling"].get("overshoot_m"), 1e3, 1),
+    ("steady-state error [mm]", lambda m: m["settling"].get("steady_state_error_m"), 1e3, 2),
+    ("tracking RMS [mm]", lambda m: m["tracking"].get("rms_error_m"), 1e3, 2),
+    ("tracking max [mm]", lambda m: m["tracking"].get("max_error_m"), 1e3, 2),
+    ("valve x max from neutral [V]", lambda m: m["control_effort"].get("valve_x", {}).get("max_from_neutral_V"), 1, 3),
+    ("valve x RMS from neutral [V]", lambda m: m["control_effort"].get("valve_x", {}).get("rms_from_neutral_V"), 1, 3),
+    ("peak plate angle [rad]", lambda m: m.get("peak_plate_angle_rad"), 1.0, 4),
+)
+
+
+def comparison_markdown(results: dict[str, dict]) -> str:
+    lines = [f"# Comparison: {' vs '.join(results)}", "", "![overlay](overlay.png)", "",
+             "| metric | " + " | ".join(results) + " |", "| --- |" + " ---: |" * len(results)]
+    for title, get, scale, digits in COMPARED:
+        lines.append(f"| {title} | " + " | ".join(_fmt(get(m), scale, digits) for m in results.values()) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_comparison(bags: dict[str, Path], out: Path, options: analysis.Options | None = None) -> Path:
+    """``bags``: label -> bag of the same experiment; comparison.md/.json and the overlay in ``out``."""
+    datas, results = {}, {}
+    for label, bag in bags.items():
+        try:
+            datas[label], _ = read_bag(Path(bag))
+            results[label] = analysis.metrics(datas[label], options or analysis.Options())
+        except (ValueError, OSError) as error:
+            raise ReportError(f"{bag}: {error}") from None
+        true = datas[label].series.get("true")
+        if true is not None and len(true):
+            results[label]["peak_plate_angle_rad"] = float(max(abs(true["theta_x"]).max(), abs(true["theta_y"]).max()))
+    out.mkdir(parents=True, exist_ok=True)
+    write_overlay(datas, out)
+    (out / "comparison.json").write_text(json.dumps(results, indent=2, allow_nan=True) + "\n")
+    markdown_file = out / "comparison.md"
+    markdown_file.write_text(comparison_markdown(results))
+    return markdown_file
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="report", description=__doc__)
-    p.add_argument("bag", type=Path, help="bag directory (with metadata.yaml)")
+    p.add_argument("bag", type=Path, nargs="+", help="bag directory (with metadata.yaml); several with --compare")
+    p.add_argument("--compare", action="store_true",
+                   help="compare the bags (one experiment under several controllers; each labelled by its run)")
     p.add_argument("--out", type=Path, help="output directory (default: <bag>/../report)")
     defaults = analysis.Options()
     p.add_argument("--settle-band", type=float, default=defaults.settle_band, help="[m] settled within this error")
@@ -146,8 +191,19 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     options = analysis.Options(settle_band=args.settle_band, steady_window=args.steady_window,
                                track_transient=args.track_transient)
+    if args.compare:
+        bags = {bag.resolve().parent.name: bag for bag in args.bag}
+        try:
+            written = write_comparison(bags, args.out or args.bag[0].resolve().parent.parent / "comparison", options)
+        except (ReportError, OSError, ValueError) as error:
+            print(f"report: {error}", file=sys.stderr)
+            return 1
+        print(f"comparison: {written}")
+        return 0
+    if len(args.bag) > 1:
+        p.error("several bags need --compare")
     try:
-        written = write_report(args.bag, args.out or args.bag.resolve().parent / "report", options)
+        written = write_report(args.bag[0], args.out or args.bag[0].resolve().parent / "report", options)
     except (ReportError, OSError, ValueError) as error:
         print(f"report: {error}", file=sys.stderr)
         return 1
