@@ -180,7 +180,7 @@ def node_timing(seconds: float, domain: int, law: str = "lqr", place_every: floa
     )
     place = node.create_client(PlaceBall, topics.SIM_PLACE_BALL[0])
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180  # the nodes' start-up took 60 s at a load average of 20
         while not stamps and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         stamps.clear()
