@@ -99,16 +99,18 @@ def robustness(config, params, touch, imu, seed) -> dict:
     }
 
 
-def batch(seed: int) -> dict[str, dict]:
+def batch(seed: int, laws, with_tracking: bool) -> dict[str, dict]:
+    """The batch runs; the solver's time budget lifted (1 s) so that what they show is the law,
+    not how loaded the machine is: the node runs below measure the budget's fallbacks."""
     params = load_plant_params(CONFIG / "plant.yaml")
     touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
     base = load_controller_config(CONFIG / "controller.yaml")
     results = {}
-    for law in LAWS:
-        config = replace(base, law=law)
+    for law in laws:
+        config = replace(base, law=law, mpc=replace(base.mpc, time_budget=1.0))
         results[law] = {
             **placement(config, params, touch, imu, seed),
-            **tracking(config, params, touch, imu, seed),
+            **(tracking(config, params, touch, imu, seed) if with_tracking else {}),
             **robustness(config, params, touch, imu, seed),
         }
     return results
@@ -130,12 +132,15 @@ def main() -> int:
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "37")))
     parser.add_argument("--skip-ros", action="store_true", help="batch only (no node timing)")
     parser.add_argument("--skip-batch", action="store_true", help="node timing only")
+    parser.add_argument("--laws", nargs="+", default=LAWS, choices=LAWS, help="the laws of the batch runs")
+    parser.add_argument("--skip-tracking", action="store_true", help="batch: no circle and figure-eight runs")
     args = parser.parse_args()
     targets = []
     if not args.skip_batch:
-        results = batch(args.seed)
+        results = batch(args.seed, args.laws, not args.skip_tracking)
         print("## Batch closed loop: nonlinear plant, sensor models, Kalman estimator\n")
         table(results)
+    if not args.skip_batch and set(LAWS) <= set(results) and not args.skip_tracking:
         mpc, lqr = results["mpc"], results["lqr"]
         settle = float(mpc["settle from 10 cm: from start / first command [s]"].split(" / ")[0])
         angle = mpc["peak plate angle from 10 cm [rad]"]

@@ -106,7 +106,10 @@ def test_out_of_time_it_falls_back_to_the_lqr_command():
     x0[0] = 0.05
     out = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
     assert out.fell_back
-    expected = LqrLaw(law.design).command(LawInput(x0, X0, U0, U0, holding(X0))).u
+    # the controller's own LQR (bryson.*), gentler than the MPC's terminal design
+    own = build_law(PARAMS, replace(CONFIG_MPC, law="lqr"))
+    expected = own.command(LawInput(x0, X0, U0, U0, holding(X0))).u
+    assert np.abs(LqrLaw(law.design).command(LawInput(x0, X0, U0, U0, holding(X0))).u - expected).max() > 0.1
     np.testing.assert_array_equal(out.u, expected)
     in_time = mpc_law().command(LawInput(x0, X0, U0, U0, holding(X0)))
     assert not in_time.fell_back and in_time.iterations > 0

@@ -170,7 +170,7 @@ def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
         terminal = design_lqr(params, config.period, *bryson_weights(config.mpc_bryson))
     except ValueError as error:
         raise ValueError(f"mpc.bryson.*: {error}") from None
-    return MpcLaw(terminal, params, config.mpc)
+    return MpcLaw(terminal, params, config.mpc, fallback=design(params, config))
 
 
 def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:

@@ -20,7 +20,9 @@ constraint v = 0: the first move is the LQR command. The QP is sparse (errors an
 corrections both variables), set up and factorised once per design; a period only
 updates its bounds and warm-starts from the previous solution shifted by one period. A
 solve not done within ``time_budget`` (OSQP's time limit), or failed, gives the LQR
-command and ``fell_back``.
+command and ``fell_back``: that of the controller's own LQR design (``bryson.*``), not of
+the MPC's aggressive weights, which without the limits tilted the plate to 0.4 rad from
+10 cm when a loaded machine made solves late.
 """
 
 from __future__ import annotations
@@ -81,8 +83,11 @@ class MpcLaw:
 
     name = "mpc"
 
-    def __init__(self, design: LqrDesign, params: PlantParams, limits: MpcLimits):
+    def __init__(self, design: LqrDesign, params: PlantParams, limits: MpcLimits, fallback: LqrDesign | None = None):
+        """``design``: the LQR of the MPC's weights (terminal cost); ``fallback``: the LQR whose
+        command a period gets when the solve fails or runs out of time (default ``design``)."""
         self.design, self.limits = design, limits
+        self._fallback = design if fallback is None else fallback
         n, m, horizon = design.ad.shape[0], design.bd.shape[1], int(limits.horizon)
         self._n, self._m, self._horizon = n, m, horizon
         # Scaled variables (x = sx * xs, u = su * us): metres and pascals are ten decades apart.
@@ -259,7 +264,7 @@ class MpcLaw:
         iterations = int(result.info.iter)
         if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self._previous = None
-            lqr = law_input.feedforward - self.design.gain @ (law_input.state - law_input.reference)
+            lqr = law_input.feedforward - self._fallback.gain @ (law_input.state - law_input.reference)
             return LawOutput(lqr, time.perf_counter() - started, iterations, False, True)
         self._previous = (result.x.copy(), result.y.copy())
         v0 = result.x[self._v_slice.start : self._v_slice.start + self._m]
