@@ -132,7 +132,7 @@ def main() -> int:
     parser.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "37")))
     parser.add_argument("--skip-ros", action="store_true", help="batch only (no node timing)")
     parser.add_argument("--skip-batch", action="store_true", help="node timing only")
-    parser.add_argument("--laws", nargs="+", default=LAWS, choices=LAWS, help="the laws of the batch runs")
+    parser.add_argument("--laws", nargs="+", default=LAWS, choices=LAWS, help="the laws to run")
     parser.add_argument("--skip-tracking", action="store_true", help="batch: no circle and figure-eight runs")
     args = parser.parse_args()
     targets = []
@@ -154,14 +154,15 @@ def main() -> int:
         ]
     if not args.skip_ros:
         runs = {}
-        for law in LAWS:
+        for law in args.laws:
             stolen = stolen_cpu_time()
             runs[law] = {**machine_floor(5.0), **node_timing(args.seconds, args.domain, law, place_every=3.0)}
             runs[law]["CPU stolen, whole run [ms/s]"] = (stolen_cpu_time() - stolen) / (args.seconds + 5) * 1e3
         print(f"## Controller node at 200 Hz next to the simulator ({args.seconds:g} s each, ball placed every 3 s)\n")
         table(runs)
-        p99 = runs["mpc"]["law solve p99 [ms]"]
-        targets.append(("MPC solve p99 <= 1.5 ms in the node", f"{p99:.3f} ms", p99 <= 1.5))
+        if "mpc" in runs:
+            p99 = runs["mpc"]["law solve p99 [ms]"]
+            targets.append(("MPC solve p99 <= 1.5 ms in the node", f"{p99:.3f} ms", p99 <= 1.5))
     print("## Targets\n")
     print("| target | measured | verdict |\n| --- | --- | --- |")
     for name, measured, ok in targets:
