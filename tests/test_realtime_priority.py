@@ -56,8 +56,10 @@ def _started(tmp_path: Path, package: str, executable: str, *args: str):
     log = tmp_path / f"{executable}.log"
     process = start(package, executable, "--ros-args", *args, env=isolated_env(), log=log)
     up = ("LQR at", "simulating at")  # logged once the node is built, before spinning
-    assert wait_for(lambda: any(s in log.read_text() for s in up) or process.poll() is not None, 60)
-    assert process.poll() is None, log.read_text()
+    if not wait_for(lambda: any(s in log.read_text() for s in up) or process.poll() is not None, 60) \
+            or process.poll() is not None:
+        stop(process)  # not left running (at real-time priority) when the test fails
+        pytest.fail(log.read_text())
     return process, log
 
 
