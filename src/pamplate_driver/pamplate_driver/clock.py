@@ -20,9 +20,11 @@ _HALF = 1 << 31
 
 
 #: [ns] how far the mapping may place a sample after its arrival before the firmware time
-#: counts as jumped: the offset's slewing (a better frame after a delayed stretch) and the
-#: resonator's drift over the window stay far below; a stale mapping undetected stays within it.
-AHEAD_TOLERANCE_NS = 250_000_000
+#: counts as jumped: as long as the offset window, so that a stretch of delayed frames (a
+#: host at load 30 delayed them by more than 0.25 s, measured: false restarts) is no restart.
+#: Only a restart after more than 2^31 us of uptime needs this sign; STATUS uptime going
+#: back finds it within 0.1 s as well.
+AHEAD_TOLERANCE_NS = 2_000_000_000
 
 
 class FirmwareClock:

@@ -8,8 +8,9 @@ its own. So the age of a command at the valves is bounded *before* the write:
   superseded (counted), never queued behind it;
 - a command older than ``max_age`` when its turn comes is dropped (counted);
 - at most ``MAX_IN_FLIGHT`` commands written and not yet echoed by the device (SENSOR
-  ``command_sequence``): a device that stops reading gets no more than that, whatever
-  the burst; the rest waits in the slot (and expires there);
+  ``command_sequence``), and none while the oldest of them is half ``max_age`` old: a
+  device that reads slowly or stops gets no more than that, whatever the burst; the
+  rest waits in the slot (and expires there);
 - when the oldest unechoed command reaches ``max_age`` one neutral follows it, so what
   a stalled device finds on resuming ends in a safe command, not a stale one.
 
@@ -26,9 +27,9 @@ from dataclasses import dataclass
 from pamplate_driver.commands import neutral
 from pamplate_driver.protocol import Command, Frame
 
-#: Commands written and not yet echoed by the device: 40 ms of commands at 200 Hz (an echo
-#: normally comes 5-10 ms after the write; a busy host stretches that), 120 bytes.
-MAX_IN_FLIGHT = 8
+#: Commands written and not yet echoed by the device: 60 bytes, what the firmware's 64-byte
+#: receive buffer holds; 20 ms of commands at 200 Hz (an echo normally comes 5-10 ms after the write).
+MAX_IN_FLIGHT = 4
 #: Control frames waiting to be written (CONFIG and HELLO_REQUEST come one at a time).
 CONTROL_DEPTH = 4
 
@@ -115,7 +116,8 @@ class OutputPath:
             self._slot = None
             self.counters.expired += 1
             return None
-        if len(self._in_flight) >= MAX_IN_FLIGHT:
+        if len(self._in_flight) >= MAX_IN_FLIGHT or (
+                self._in_flight and 2 * (now_ns - self._in_flight[0].stamp_ns) >= self.max_age_ns):
             self.counters.held += not self._slot_held
             self._slot_held = True
             return None
