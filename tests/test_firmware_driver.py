@@ -42,11 +42,11 @@ def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
     probe.touch.clear()
     probe.imu.clear()
     probe.spin_for(2.0)
-    # The board runs in real time on a machine shared with other real-time processes:
-    # this checks the stream, not its rate (that is tests/test_firmware_sim.py's, on
-    # simulated time).
-    assert 50 <= len(probe.touch) / 2.0 <= 210, log.read_text()
-    assert 50 <= len(probe.imu) / 2.0 <= 210
+    # The board runs in real time on a machine shared with other real-time processes
+    # (10 Hz seen at a load average of 26 on 2 cores): this checks the stream, not its
+    # rate (that is tests/test_firmware_sim.py's, on simulated time).
+    assert 10 <= len(probe.touch) <= 2.0 * 210, log.read_text()
+    assert 10 <= len(probe.imu) <= 2.0 * 210
     touch = [m for _, m in probe.touch]
     assert all(m.touching for m in touch)
     assert touch[-1].x > 0.05 and touch[-1].y < -0.03  # xf 0.75, yf 0.25: +x, -y on the plate
