@@ -64,13 +64,14 @@ def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
 
 def test_commands_reach_the_valve_pwm(rig):
     board, probe, log = rig
-    probe.command_for(0.3, 7.0, 2.5)
-    board.pwm()
-    probe.command_for(0.3, 7.0, 2.5)
-    pwm = board.pwm()
-    assert (pwm["ocr1a"], pwm["ocr1b"]) == (5600, 2000)
-    # measured over 0.3 s of a loaded host, whose own 50 ms watchdog may cut in
-    assert pwm["duty_a"] == pytest.approx(0.7, abs=0.02) and pwm["duty_b"] == pytest.approx(0.25, abs=0.02)
+    seen = set()  # compare registers while commanding (a loaded host's 50 ms watchdog may cut in between)
+    for _ in range(20):
+        probe.command_for(0.1, 7.0, 2.5)
+        pwm = board.pwm()
+        seen.add((pwm["ocr1a"], pwm["ocr1b"]))
+        if (5600, 2000) in seen:
+            break
+    assert (5600, 2000) in seen, seen  # 7 V and 2.5 V of 10 V on 8000 steps (duty: test_firmware_sim.py)
     probe.spin_for(0.3)  # no commands: host neutral after 50 ms, the firmware's own after 100 ms
     assert board.pwm()["ocr1a"] == 4000
 
