@@ -15,7 +15,7 @@ import pamplate_topics as topics
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_processes import isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import STARTUP, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_msgs.msg import ControllerStatus
 from pamplate_msgs.srv import PlaceBall, PushBall
@@ -105,7 +105,7 @@ def test_stabilizes_rejects_a_push_and_follows_the_circle(graph, ros_node):
         return bool(watch.status) and watch.status[-1].mode == ControllerStatus.MODE_ACTIVE
 
     last = lambda: watch.status[-1] if watch.status else "no status received"  # noqa: E731
-    assert wait_for(active, 60, spin=ros_node.spin_for), f"controller not active: {last()}"
+    assert wait_for(active, STARTUP, spin=ros_node.spin_for), f"controller not active: {last()}"
 
     placed = watch.call(PlaceBall, topics.SIM_PLACE_BALL[0], PlaceBall.Request(x=0.08, y=-0.05))
     assert placed.success, placed.message
