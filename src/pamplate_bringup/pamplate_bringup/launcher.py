@@ -35,6 +35,7 @@ from pamplate_bringup import cores, experiment_config, graph
 from pamplate_bringup.experiment_config import runs_dir
 from pamplate_bringup.experiment_data import START_EVENT, STOP_EVENT
 from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
+from pamplate_bringup.recorder_node import RECORDING_FAILED
 from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
 from pamplate_bringup.scenario_runner import ScenarioRunner
 
@@ -193,6 +194,7 @@ class Launch:
         self.supervisor = supervisor
         self.env = env
         self.stop_requested: str | None = None
+        self.recording_failed = False
 
     def commands(self) -> dict[str, list[str]]:
         return {spec.name: [str(executable(spec.package, spec.executable)),
@@ -207,6 +209,14 @@ class Launch:
 
     def _check_alive(self) -> None:
         for process in self.supervisor.exited():
+            if process.name == "recorder" and process.poll() == RECORDING_FAILED:
+                # Disk full or an I/O error: the bag is closed with what it has; the rig
+                # (and the experiment) goes on, and the run ends with exit 1.
+                if not self.recording_failed:
+                    process.finish()
+                    self.recording_failed = True
+                    self.supervisor.say("the recorder stopped recording (see its last output); the rig goes on")
+                continue
             process.finish()
             last = "\n".join(f"    {line}" for line in process.tail)
             refused = BadParameters if process.poll() == 2 else RunFailed  # node_runtime.run: a bad parameter
@@ -387,7 +397,9 @@ def run(args, argv, nodes, config_dir: Path, overrides_dir: Path, scenario: Scen
             supervisor.say(f"{launch.stop_requested}: stopping")
         results = supervisor.stop([spec.name for spec in graph.stop_order(nodes)])
     unclean = [r for r in results if r.killed or r.code != 0]
-    if unclean and not failure:
+    if launch.recording_failed and not failure:
+        failure = "the recorder stopped recording before the end (disk full?): the bag holds what came before"
+    elif unclean and not failure:
         failure = "did not stop cleanly: " + ", ".join(
             f"{r.name} ({'killed' if r.killed else describe_exit(r.code)})" for r in unclean)
     if run_dir and (run_dir / "bag").is_dir():
