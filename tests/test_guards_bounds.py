@@ -155,7 +155,7 @@ LIMITS_CONTROLLER = failsafe.ReferenceLimits(0.16, 0.125, 0.15, 6e5, -5.0, 5.0)
 def test_reference_refusal_is_exactly_a_broken_limit(rows):
     a = np.array(rows)
     positions, angles, pressures, inputs = a[:, 0:2], a[:, 2:4], a[:, 4:6], a[:, 6:8]
-    reason = failsafe.reference_refusal(positions, angles, pressures, inputs, LIMITS_CONTROLLER)
+    reason = failsafe.reference_refusal(a, LIMITS_CONTROLLER)
     within = (
         np.all(np.abs(positions[:, 0]) <= 0.16)
         and np.all(np.abs(positions[:, 1]) <= 0.125)

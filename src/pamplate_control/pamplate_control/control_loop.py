@@ -50,6 +50,16 @@ def _taylor(h: np.ndarray) -> np.ndarray:
     return np.maximum(h, 0.0)[:, None, None] ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER
 
 
+def _reference_map(taylor: np.ndarray, feedforward: Feedforward) -> np.ndarray:
+    """(M, 8, (ORDER+1) * 2): flattened set-point derivatives to failsafe.REFERENCE_COLUMNS (ball
+    position, plate angles, pressure differences, feedforward voltages) at the M offsets of ``taylor``."""
+    m, k = taylor.shape[:2]
+    gains = np.concatenate([feedforward.state_gain[:, [4, 6, 8, 9], :], feedforward.input_gain], axis=1)
+    position = np.zeros((m, 2, k, 2))
+    position[:, 0, :, 0] = position[:, 1, :, 1] = taylor[:, 0, :]
+    return np.concatenate([position, np.einsum("kij,mkl->milj", gains, taylor)], axis=1).reshape(m, 8, k * 2)
+
+
 @dataclass
 class Command:
     """The result of one period."""
@@ -104,7 +114,9 @@ class ControlLoop:
             params.valve_min_voltage - params.valve_neutral_voltage,
             params.valve_max_voltage - params.valve_neutral_voltage,
         )
-        self._reference_window = _taylor(np.linspace(0.0, config.reference_timeout, REFERENCE_CHECKS))
+        self._reference_map = _reference_map(
+            _taylor(np.linspace(0.0, config.reference_timeout, REFERENCE_CHECKS)), feedforward
+        )
         self._applied = np.zeros(2)  # [V off neutral] command held since the last period
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=64)  # (since [s], applied), newest first
         self._running_since: float | None = None  # estimator start time; None while reset
@@ -177,12 +189,7 @@ class ControlLoop:
         carried forward (then the reason); a non-finite one is taken, and faults in :meth:`step`."""
         d = np.asarray(derivatives, dtype=float).reshape(ORDER + 1, 2)
         if np.all(np.isfinite(d)):
-            window = self._reference_window @ d  # (M, ORDER+1, 2)
-            states = np.einsum("kij,mkj->mi", self.feedforward.state_gain, window)
-            inputs = np.einsum("kij,mkj->mi", self.feedforward.input_gain, window)
-            reason = failsafe.reference_refusal(
-                window[:, 0], states[:, [4, 6]], states[:, [8, 9]], inputs, self.reference_limits
-            )
+            reason = failsafe.reference_refusal(self._reference_map @ d.ravel(), self.reference_limits)
             if reason is not None:
                 return reason
         if self._reference is None or stamp >= self._reference[0]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from pamplate_runtime.stamps import clock_hint
@@ -135,20 +136,36 @@ class ReferenceLimits:
     input_low: float  # [V off neutral] valve range
     input_high: float
 
+    @cached_property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) per column of :data:`REFERENCE_COLUMNS`."""
+        symmetric = [self.half_width, self.half_length] + [self.max_angle] * 2 + [self.max_pressure_difference] * 2
+        low = [-v for v in symmetric] + [self.input_low] * 2
+        return np.array(low), np.array(symmetric + [self.input_high] * 2)
 
-def reference_refusal(positions, angles, pressures, inputs, limits: ReferenceLimits) -> str | None:
-    """Why a set-point is refused, or None: ``positions``, ``angles`` (plate angle x, y),
-    ``pressures`` (dp x, y) and feedforward ``inputs`` (M, 2) over the time it may be carried forward."""
-    for what, values, low, high, unit, limit in (
-        ("x", positions[:, 0], -limits.half_width, limits.half_width, "m", "failsafe.reference_edge_margin"),
-        ("y", positions[:, 1], -limits.half_length, limits.half_length, "m", "failsafe.reference_edge_margin"),
-        ("plate angle", np.abs(angles), 0.0, limits.max_angle, "rad", "failsafe.max_plate_angle"),
-        ("pressure difference", np.abs(pressures), 0.0, limits.max_pressure_difference, "Pa",
-         "plant.pressure_difference_limit"),
-        ("feedforward voltage off neutral", inputs, limits.input_low, limits.input_high, "V", "the valve range"),
-    ):
-        worst_low, worst_high = np.min(values), np.max(values)
-        if worst_low < low or worst_high > high:
-            worst = worst_high if worst_high > high else worst_low
-            return f"set-point {what} {worst:.4g} {unit} is outside [{low:.4g}, {high:.4g}] {unit} ({limit})"
-    return None
+
+#: Columns of the values :func:`reference_refusal` checks: (what, unit, parameter that sets the limit).
+REFERENCE_COLUMNS = (
+    ("x", "m", "failsafe.reference_edge_margin"),
+    ("y", "m", "failsafe.reference_edge_margin"),
+    ("plate angle x", "rad", "failsafe.max_plate_angle"),
+    ("plate angle y", "rad", "failsafe.max_plate_angle"),
+    ("pressure difference x", "Pa", "plant.pressure_difference_limit"),
+    ("pressure difference y", "Pa", "plant.pressure_difference_limit"),
+    ("feedforward voltage off neutral x", "V", "the valve range"),
+    ("feedforward voltage off neutral y", "V", "the valve range"),
+)
+
+
+def reference_refusal(values: np.ndarray, limits: ReferenceLimits) -> str | None:
+    """Why a set-point is refused, or None. ``values`` (M, 8): the :data:`REFERENCE_COLUMNS`
+    (ball position, plate angles, pressure differences, feedforward voltages) at M instants
+    of the time it may be carried forward. One comparison when nothing is broken."""
+    low, high = limits.bounds
+    outside = (values < low) | (values > high)
+    if not outside.any():
+        return None
+    column = int(np.argmax(outside.any(axis=0)))
+    what, unit, limit = REFERENCE_COLUMNS[column]
+    worst = values[np.argmax(np.abs(values[:, column])), column]
+    return f"set-point {what} {worst:.4g} {unit} is outside [{low[column]:.4g}, {high[column]:.4g}] {unit} ({limit})"
