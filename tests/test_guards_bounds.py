@@ -12,6 +12,7 @@ from pamplate_control.config import read_parameters
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.trajectories import Center, Circle, Square, Transition, check_feasible
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.params_files import node_key
 from pamplate_sim.plant import linear_model, load_plant_params
 from pamplate_sim.rig import MAX_BALL_SPEED, ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import load_sensor_configs
@@ -28,7 +29,7 @@ ANY = st.floats(allow_nan=True, allow_infinity=True)
 
 
 def make_rig(params=PARAMS) -> SimulatedRig:
-    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())["simulator"]["ros__parameters"]
+    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())[node_key("simulator")]["ros__parameters"]
     own = {k: v for k, v in values.items() if k not in ("touchscreen", "imu", *NODE_PARAMETERS)}
     touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
     return SimulatedRig(params, touch, imu, SimulatorConfig.from_mapping(own), np.random.default_rng(5))
@@ -155,7 +156,7 @@ LIMITS_CONTROLLER = failsafe.ReferenceLimits(0.16, 0.125, 0.15, 6e5, -5.0, 5.0)
 def test_reference_refusal_is_exactly_a_broken_limit(rows):
     a = np.array(rows)
     positions, angles, pressures, inputs = a[:, 0:2], a[:, 2:4], a[:, 4:6], a[:, 6:8]
-    reason = failsafe.reference_refusal(positions, angles, pressures, inputs, LIMITS_CONTROLLER)
+    reason = failsafe.reference_refusal(a, LIMITS_CONTROLLER)
     within = (
         np.all(np.abs(positions[:, 0]) <= 0.16)
         and np.all(np.abs(positions[:, 1]) <= 0.125)

@@ -14,6 +14,7 @@ from pamplate_control.config import build_loop, load_controller_config
 from pamplate_control.control_loop import ControlLoop
 from pamplate_driver.commands import CommandConfig, CommandGate, CommandRefused
 from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.params_files import node_key
 from pamplate_sim.plant import load_plant_params
 from pamplate_sim.rig import SimulatedRig, SimulatorConfig
 from pamplate_sim.sensors import load_sensor_configs
@@ -41,7 +42,7 @@ AGES = st.floats(allow_nan=True, allow_infinity=True)
 
 
 def simulator_config(**changes) -> SimulatorConfig:
-    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())["simulator"]["ros__parameters"]
+    values = yaml.safe_load((CONFIG / "simulator.yaml").read_text())[node_key("simulator")]["ros__parameters"]
     own = {k: v for k, v in values.items() if k not in ("touchscreen", "imu", *NODE_PARAMETERS)}
     return SimulatorConfig.from_mapping({**own, **changes})
 
