@@ -51,10 +51,12 @@ controller:
     delay:
       command: 0.0               # [s] period to valve (USB, driver, valve electronics)
       sensor: 0.0                # [s] how much stamps lag the sample instants (driver: 0)
-    # Offset-free control (docs/control.md, "Disturbances"): constant disturbances learnt
-    # per axis as random walks, compensated in the reference and the feedforward.
+    # Offset-free control (docs/control.md, "Offset-free control and delays"): constant
+    # disturbances learnt per axis as random walks, compensated in the reference and the
+    # feedforward. All 0: off (the filter without them). Measured values that remove a
+    # 1 deg level offset: 0.1, 0.1, 0.03, 0.2 (they cost robustness to gain errors).
     disturbance:
-      level_drift: 0.1           # [rad/sqrt(s)] plate-level offset (angle the ball rests at)
-      input_drift: 0.1           # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
-      initial_level: 0.03        # [rad] std at the first start (1.7 deg)
-      initial_input: 0.2         # [V] std at the first start
+      level_drift: 0.0           # [rad/sqrt(s)] plate-level offset (angle the ball rests at)
+      input_drift: 0.0           # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
+      initial_level: 0.0         # [rad] std at the first start
+      initial_input: 0.0         # [V] std at the first start

@@ -105,9 +105,14 @@ class DisturbanceConfig:
     initial_input: float = documented("V", "std of the valve offset when the filter first starts")
 
     def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"disturbance.{name} must be positive, got {value}")
+        values = vars(self)
+        if not all(np.isfinite(v) and v >= 0 for v in values.values()) or (self.enabled and 0 in values.values()):
+            raise ValueError(f"disturbance.* must be all positive (learnt) or all 0 (off), got {values}")
+
+    @property
+    def enabled(self) -> bool:
+        """All four zero: no disturbance states, the filter without them."""
+        return any(vars(self).values())
 
     def process_density(self) -> np.ndarray:
         return np.array([self.level_drift] * 2 + [self.input_drift] * 2) ** 2
@@ -168,6 +173,7 @@ class KalmanEstimator:
         max_age: float,
         disturbance: DisturbanceConfig | None = None,
     ):
+        disturbance = disturbance if disturbance is not None and disturbance.enabled else None
         self.config, self.max_age, self.disturbance_config = config, max_age, disturbance
         self.size = FILTER_SIZE + (0 if disturbance is None else len(DISTURBANCE))
         self.rows = measurements(config, gravity, self.size)
