@@ -128,3 +128,21 @@ def test_a_bad_design_is_refused_with_the_reason(change, reason):
     with pytest.raises(ValueError, match=reason):
         config = replace(CONFIG_MPC, **{k: replace(getattr(CONFIG_MPC, k), **v) for k, v in change.items()})
         build_law(PARAMS, config)
+
+
+def test_the_preview_is_the_set_point_carried_forward_step_by_step():
+    """The loop's preview, evaluated for the whole horizon at once, equals its one-time carry
+    forward at each offset, including the hold once the set-point is older than the timeout."""
+    from pamplate_control.config import build_loop
+    from pamplate_control.trajectories import Circle
+
+    loop = build_loop(PARAMS, CONFIG_MPC)
+    loop.reference(1.0, Circle(0.0, 0.0, 0.1, 10.0).sample(1.0))
+    offsets = np.array([0.0, 0.05, 0.1, 0.15, 0.25, 0.4])  # the last two past reference_timeout (0.2 s)
+    x_ref, u_ff = loop._preview(1.0)(offsets)
+    for k, offset in enumerate(offsets):
+        x_one, u_one = loop._reference_state(loop._reference_at(1.0 + offset))
+        np.testing.assert_allclose(x_ref[k], x_one, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(u_ff[k], u_one, rtol=1e-12, atol=1e-15)
+    assert not np.allclose(x_ref[1], x_ref[0])  # carried forward along the circle
+    np.testing.assert_array_equal(x_ref[-1], x_ref[-2])  # stale: held still
