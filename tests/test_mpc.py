@@ -138,6 +138,7 @@ def test_the_preview_is_the_set_point_carried_forward_step_by_step():
 
     loop = build_loop(PARAMS, CONFIG_MPC)
     loop.reference(1.0, Circle(0.0, 0.0, 0.1, 10.0).sample(1.0))
+    loop._accept(1.0)  # a set-point is taken (checked) at the next period
     offsets = np.array([0.0, 0.05, 0.1, 0.15, 0.25, 0.4])  # the last two past reference_timeout (0.2 s)
     x_ref, u_ff = loop._preview(1.0)(offsets)
     for k, offset in enumerate(offsets):

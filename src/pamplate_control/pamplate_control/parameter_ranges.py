@@ -12,14 +12,19 @@ from typing import Any
 
 from pamplate_runtime.config import Range
 
+#: Bryson's limits, of the LQR (``bryson.*``) and of the MPC (``mpc.bryson.*``).
+BRYSON = {
+    "position": Range(1e-4, 1.0),  # [m]
+    "velocity": Range(1e-4, 10.0),  # [m/s]
+    "angle": Range(1e-4, 1.0),  # [rad]
+    "angular_rate": Range(1e-3, 100.0),  # [rad/s]
+    "pressure_difference": Range(1.0, 2e6),  # [Pa]
+    "voltage": Range(1e-3, 10.0),  # [V]
+}
+
 CONTROLLER = {
     "rate": Range(10.0, 1000.0),  # [Hz] the valves' bandwidth to the estimator's 0.1 ms time step
-    "bryson.position": Range(1e-4, 1.0),  # [m]
-    "bryson.velocity": Range(1e-4, 10.0),  # [m/s]
-    "bryson.angle": Range(1e-4, 1.0),  # [rad]
-    "bryson.angular_rate": Range(1e-3, 100.0),  # [rad/s]
-    "bryson.pressure_difference": Range(1.0, 2e6),  # [Pa]
-    "bryson.voltage": Range(1e-3, 10.0),  # [V]
+    **{f"{group}.{name}": limit for group in ("bryson", "mpc.bryson") for name, limit in BRYSON.items()},
     "lqr.q": Range(-1e12, 1e12),  # entries (Q itself: symmetric positive semidefinite)
     "lqr.r": Range(-1e12, 1e12),  # [1/V^2] entries (R itself: symmetric positive definite)
     "estimator.touch_position": Range(1e-6, 0.1),  # [m]
@@ -42,6 +47,21 @@ CONTROLLER = {
     "failsafe.warmup": Range(1e-3, 10.0),  # [s]
     "failsafe.reference_timeout": Range(1e-3, 10.0),  # [s]
     "failsafe.position_jump": Range(1e-3, 0.5),  # [m]
+    "failsafe.reference_edge_margin": Range(0.0, 0.5),  # [m] and below half the plate
+    "failsafe.max_plate_angle": Range(1e-3, 0.5),  # [rad]
+    "delay.command": Range(0.0, 0.1),  # [s] control_loop.MAX_DELAY: the command history
+    "delay.sensor": Range(0.0, 0.1),  # [s]
+    "disturbance.level_drift": Range(0.0, 10.0),  # [rad/sqrt(s)] 0: not estimated
+    "disturbance.input_drift": Range(0.0, 10.0),  # [V/sqrt(s)]
+    "disturbance.initial_level": Range(0.0, 0.5),  # [rad]
+    "disturbance.initial_input": Range(0.0, 5.0),  # [V]
+    "mpc.horizon": Range(1.0, 400.0),  # [periods] (a whole number; 2 s at 200 Hz)
+    "mpc.max_angle": Range(1e-3, 0.5),  # [rad]
+    "mpc.edge_margin": Range(0.0, 0.5),  # [m] and below half the plate
+    "mpc.slew_rate": Range(0.0, 1e5),  # [V/s] 0: no limit
+    "mpc.slack_weight": Range(1e-3, 1e9),  # [-]
+    "mpc.tolerance": Range(1e-9, 1.0),  # [-]
+    "mpc.time_budget": Range(1e-5, 1.0),  # [s]
 }
 
 REFERENCE = {

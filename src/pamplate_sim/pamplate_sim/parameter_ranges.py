@@ -42,6 +42,9 @@ SIMULATOR = {
     "real_time_factor": Range(0.0, 100.0),  # [-]
     "integration_step": Range(1e-5, MAX_STEP),  # [s]
     "command_timeout": Range(1e-3, 1.0),  # [s] the firmware's watchdog: 20-1000 ms
+    "command_max_age": Range(1e-3, 1.0),  # [s] as the driver's commands.max_age
+    "lockstep_period": Range(1e-4, 0.1),  # [s] the controller's period: 10 Hz to 10 kHz
+    "lockstep_timeout": Range(0.01, 600.0),  # [s] wall time a stalled controller is waited for
     "diagnostics_period": Range(0.01, 60.0),  # [s]
     "seed": Range(-1, 2**63 - 1),  # [-]
     "initial_x": Range(-1.0, 1.0),  # [m] and on the plate (the rig checks)
