@@ -32,6 +32,7 @@ import firmware_board as fb  # noqa: E402
 from pamplate_control.config import build_loop, load_controller_config  # noqa: E402
 from pamplate_control.trajectories import Center  # noqa: E402
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration  # noqa: E402
+from pamplate_runtime.params_files import node_key  # noqa: E402
 from pamplate_sim.emulated_arduino import default_rig  # noqa: E402
 
 from pamplate_driver import protocol as p  # noqa: E402
@@ -42,7 +43,7 @@ START = (0.036, 0.0)  # [m]
 
 
 def calibrations() -> tuple[TouchscreenCalibration, ImuCalibration]:
-    values = yaml.safe_load((ROOT / "config" / "driver.yaml").read_text())["driver"]["ros__parameters"]
+    values = yaml.safe_load((ROOT / "config" / "driver.yaml").read_text())[node_key("driver")]["ros__parameters"]
     return TouchscreenCalibration.from_mapping(values["touchscreen"]), ImuCalibration.from_mapping(values["imu"])
 
 
