@@ -189,7 +189,7 @@ def test_lockstep_puts_the_simulator_in_step_with_the_controller_and_the_rest_on
     assert scenario.parameters["controller"]["realtime_priority"] == 0
     for node in ("reference", "controller", "recorder"):
         assert scenario.parameters[node]["use_sim_time"] is True, node
-    rate = yaml.safe_load((CONFIG / "controller.yaml").read_text())["controller"]["ros__parameters"]["rate"]
+    rate = yaml.safe_load((CONFIG / "controller.yaml").read_text())[node_key("controller")]["ros__parameters"]["rate"]
     default = build_scenario(parser().parse_args(["--lockstep"]), CONFIG)
     assert default.parameters["simulator"]["lockstep_period"] == pytest.approx(1.0 / rate)
     assert "recorder" not in default.parameters  # not recording: no recorder in the graph
