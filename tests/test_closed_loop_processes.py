@@ -106,6 +106,8 @@ def test_stabilizes_rejects_a_push_and_follows_the_circle(graph, ros_node):
 
     last = lambda: watch.status[-1] if watch.status else "no status received"  # noqa: E731
     assert wait_for(active, STARTUP, spin=ros_node.spin_for), f"controller not active: {last()}"
+    # The controller holds the centre without set-points: the graph is up once they arrive too.
+    assert wait_for(lambda: len(watch.references) > 0, STARTUP, spin=ros_node.spin_for), "no set-points received"
 
     placed = watch.call(PlaceBall, topics.SIM_PLACE_BALL[0], PlaceBall.Request(x=0.08, y=-0.05))
     assert placed.success, placed.message

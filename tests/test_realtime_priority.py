@@ -55,7 +55,7 @@ def wakeup_latency_in_force() -> int:
 def _started(tmp_path: Path, package: str, executable: str, *args: str):
     log = tmp_path / f"{executable}.log"
     process = start(package, executable, "--ros-args", *args, env=isolated_env(), log=log)
-    up = ("LQR at", "simulating at")  # logged once the node is built, before spinning
+    up = ("closed-loop |z| max", "simulating at")  # logged once the node is built, before spinning
     if not wait_for(lambda: any(s in log.read_text() for s in up) or process.poll() is not None, 60) \
             or process.poll() is not None:
         stop(process)  # not left running (at real-time priority) when the test fails
