@@ -154,3 +154,12 @@ def node_in_own_context(make_node, domain_id: int):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def call_service(node, service_type, name: str, request, timeout: float):
+    """Call ``name`` from ``node`` (a test probe with ``spin_for``) and return the response."""
+    client = node.create_client(service_type, name)
+    assert wait_for(client.service_is_ready, timeout, spin=node.spin_for), f"{name} not available"
+    future = client.call_async(request)
+    assert wait_for(future.done, timeout, spin=node.spin_for), f"{name} did not answer"
+    return future.result()

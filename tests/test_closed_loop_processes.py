@@ -15,7 +15,7 @@ import pamplate_topics as topics
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_processes import STARTUP, isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import STARTUP, call_service, isolated_env, lockstep_timeout, start, stop, wait_for
 
 from pamplate_msgs.msg import ControllerStatus
 from pamplate_msgs.srv import PlaceBall, PushBall
@@ -62,11 +62,7 @@ class Watcher:
         return states, np.hypot(states[:, 1] - x, states[:, 2] - y)
 
     def call(self, service_type, name, request, timeout=10.0):
-        client = self.node.create_client(service_type, name)
-        assert wait_for(client.service_is_ready, timeout, spin=self.node.spin_for), f"{name} not available"
-        future = client.call_async(request)
-        assert wait_for(future.done, timeout, spin=self.node.spin_for), f"{name} did not answer"
-        return future.result()
+        return call_service(self.node, service_type, name, request, timeout)
 
 
 @pytest.fixture

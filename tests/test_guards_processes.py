@@ -7,7 +7,7 @@ import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
-from ros_processes import isolated_env, start, stop, wait_for
+from ros_processes import call_service, isolated_env, start, stop, wait_for
 from sensor_msgs.msg import Imu
 from test_driver_pty import Probe as DriverProbe
 from test_driver_pty import start_driver
@@ -83,11 +83,7 @@ class Watcher:
         return self.node.create_publisher(topic.type, topic.name, topic.qos)
 
     def call(self, service_type, name, request, timeout=30.0):
-        client = self.node.create_client(service_type, name)
-        assert wait_for(client.service_is_ready, timeout, spin=self.node.spin_for), f"{name} not available"
-        future = client.call_async(request)
-        assert wait_for(future.done, timeout, spin=self.node.spin_for), f"{name} did not answer"
-        return future.result()
+        return call_service(self.node, service_type, name, request, timeout)
 
 
 @pytest.fixture

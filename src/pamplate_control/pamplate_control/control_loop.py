@@ -55,9 +55,10 @@ INFEASIBLE = "infeasible"
 REFERENCE_CHECKS = 9
 
 
-def _taylor(h: np.ndarray) -> np.ndarray:
-    """(M, ORDER+1, ORDER+1): derivatives at t + h[m] from those at t (the series of :meth:`_reference_at`)."""
-    return np.maximum(h, 0.0)[:, None, None] ** _TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER
+def _taylor(h) -> np.ndarray:
+    """(..., ORDER+1, ORDER+1): derivatives at t + h from those at t (h >= 0; h of any shape)."""
+    h = np.maximum(np.asarray(h, dtype=float), 0.0)[..., None, None]
+    return h**_TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER
 
 
 def _reference_map(taylor: np.ndarray, feedforward: Feedforward) -> np.ndarray:
@@ -340,8 +341,7 @@ class ControlLoop:
         held = np.zeros_like(d)
         held[0] = d[0]
         # derivative k at now: sum over j >= k of d[j] h^(j-k) / (j-k)!
-        h = np.maximum(0.0, now - stamp)[..., None, None]
-        carried = (h**_TAYLOR_ORDER / _TAYLOR_FACTORIAL * _TAYLOR_UPPER) @ d
+        carried = _taylor(now - stamp) @ d
         fresh = (now - stamp <= self.config.reference_timeout)[..., None, None]
         return np.where(fresh, carried, held)
 
