@@ -31,6 +31,8 @@ def test_law_switches_at_run_time_keeping_the_ball_and_a_bad_design_is_refused(g
     watch, _ = graph
     active = lambda: bool(watch.status) and watch.status[-1].mode == ControllerStatus.MODE_ACTIVE  # noqa: E731
     assert wait_for(active, 180, spin=ros_node.spin_for), "controller not active"  # start-up: 60 s at load 20
+    # The controller holds the centre without set-points: the graph is up once they arrive too.
+    assert wait_for(lambda: len(watch.references) > 0, 180, spin=ros_node.spin_for), "no set-points received"
     assert watch.status[-1].controller == "lqr"
     assert watch.call(PlaceBall, topics.SIM_PLACE_BALL[0], PlaceBall.Request(x=0.06, y=-0.04)).success
     watch.wait(3.0)
