@@ -14,7 +14,7 @@
       port: /dev/ttyACM0           # [path] the Mega's USB serial (a udev symlink is best)
       baud: 250000                 # [bit/s] exact at 16 MHz (docs/protocol.md, baud budget)
       reconnect_period: 0.5        # [s] between attempts to open a missing port
-      hello_timeout: 2.5           # [s] wait for the boot HELLO (bootloader ~1.5 s), then ask
+      hello_timeout: 2.5           # [s] wait for the boot HELLO, then ask (at least 1 s: the stock bootloader waits 0.835 s, and a byte then holds it)
       silence_timeout: 0.5         # [s] a connected board silent this long: reopen the port
     commands:
       host_timeout: 0.05           # [s] no valid valve command this long: the driver sends neutral

@@ -17,7 +17,7 @@ from ros_processes import isolated_env, next_domain, start, stop, wait_for
 from pamplate_msgs.msg import ValveCommand
 
 BALL = (0.05, -0.03)  # [m] where the emulated hand holds the ball
-PARAMS = ["serial.reconnect_period:=0.1", "serial.hello_timeout:=0.5", "serial.silence_timeout:=0.3"]
+PARAMS = ["serial.reconnect_period:=0.1", "serial.hello_timeout:=1.0", "serial.silence_timeout:=0.3"]
 
 
 class Probe:

@@ -8,6 +8,7 @@ import firmware_board as fb
 import pytest
 
 from pamplate_driver import protocol as p
+from pamplate_driver.parameter_ranges import DRIVER
 
 FROM_MARKER, PORF, WDRF = 0x80, 0x01, 0x08
 BOOT_US = 835_000  # the bootloader's wait for an upload, then the firmware's HELLO
@@ -38,6 +39,16 @@ def test_a_port_open_reset_restarts_through_the_bootloader_as_a_warm_reset(board
     elapsed, hello = hello_after(board)
     assert BOOT_US - 5000 < elapsed < BOOT_US + 5000
     assert hello.reset_cause == FROM_MARKER  # RAM kept, no watchdog marker: external (or unknown)
+
+
+def test_the_driver_cannot_be_set_to_ask_for_hello_within_the_bootloader_s_wait(board):
+    # A HELLO_REQUEST written while the bootloader waits holds the board in it
+    # (below): the driver's shortest hello_timeout must outlast the wait after a port open.
+    hello_after(board)
+    board.run(50_000)
+    board.reset()
+    elapsed, _ = hello_after(board)
+    assert DRIVER["serial.hello_timeout"].low > elapsed * 1e-6 + 0.1  # [s] 0.1 s to spare for the USB and the host
 
 
 @pytest.mark.parametrize("interrupts, cause", [(True, FROM_MARKER | WDRF), (False, FROM_MARKER)])

@@ -10,7 +10,9 @@ from pamplate_driver.calibration import ADC_MAX
 DRIVER = {
     "serial.baud": Range(300, 4_000_000),  # [bit/s] the Mega's USB serial
     "serial.reconnect_period": Range(0.01, 60.0),  # [s]
-    "serial.hello_timeout": Range(0.1, 60.0),  # [s] the bootloader alone takes ~1.5 s
+    # [s] longer than the stock bootloader's 0.835 s wait after the port-open reset: a
+    # HELLO_REQUEST within it holds the board in the bootloader (docs/protocol.md)
+    "serial.hello_timeout": Range(1.0, 60.0),
     "serial.silence_timeout": Range(0.01, 60.0),  # [s]
     "commands.host_timeout": Range(1e-3, 1.0),  # [s] and below firmware_timeout
     "commands.firmware_timeout": Range(0.02, 1.0),  # [s] what the firmware accepts
