@@ -9,14 +9,17 @@ stamped with the old mapping. Unit tests pin each of the signs on its own.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
+
+import pytest
 
 from pamplate_driver.bridge import Bridge
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
 from pamplate_driver.clock import AHEAD_TOLERANCE_NS, FirmwareClock
 from pamplate_driver.commands import CommandConfig
-from pamplate_driver.protocol import Status, encode
+from pamplate_driver.protocol import Sensor, Status, encode
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
 from test_emulated_arduino import driver_parameters, link_config, wait_until
 
@@ -92,3 +95,26 @@ def test_a_restart_whose_hello_is_lost_is_detected_and_remapped(tmp_path):
     # Every sample after the restart is stamped from the new mapping: about at its arrival (the
     # mapping slews, so a fraction of a millisecond after it is possible), not 1.5 s earlier.
     assert min(lags) > -0.005 and max(lags) < 0.25, (min(lags), max(lags))
+
+
+def test_the_rate_on_the_firmware_clock_counts_frames_per_second_of_their_stamps(tmp_path):
+    # Frames that arrive late (a loaded host) leave it at the firmware's 200 Hz; a lost frame
+    # lowers it; a restart (firmware time going back) gives no rate for that window.
+    bridge = make_bridge(tmp_path / "ttyNONE", [])
+
+    def feed(cycles):
+        for k in cycles:
+            us = 1_000_000 + 5000 * k
+            bridge._on_frame(k, Sensor(us, us + 1000, us + 1000, 500, 500, 600, 1, 0, 0, 0, 0, 0, 16384, 0),
+                             time.monotonic_ns())
+
+    rate = lambda: float(dict(bridge.diagnostics().values)["sensor rate on the firmware clock [Hz]"])  # noqa: E731
+    feed(range(11))
+    rate()
+    feed(range(11, 41))
+    assert rate() == pytest.approx(200.0, abs=0.05)
+    feed(k for k in range(41, 71) if k != 60)
+    assert rate() == pytest.approx(29 / 0.150, abs=0.05)
+    bridge.clock.reset()  # as a HELLO does
+    feed(range(5))
+    assert math.isnan(rate())

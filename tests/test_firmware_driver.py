@@ -43,10 +43,9 @@ def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
     probe.imu.clear()
     probe.spin_for(2.0)
     # The board runs in real time on a machine shared with other real-time processes
-    # (10 Hz seen at a load average of 26 on 2 cores): this checks the stream, not its
-    # rate (that is tests/test_firmware_sim.py's, on simulated time).
-    assert 10 <= len(probe.touch) <= 2.0 * 210, log.read_text()
-    assert 10 <= len(probe.imu) <= 2.0 * 210
+    # (10 Hz of wall-clock rate seen at a load average of 26 on 2 cores): the stream's
+    # wall-clock rate depends on the load; its rate on the firmware's own clock does not.
+    assert 10 <= len(probe.touch) <= 2.0 * 210 and 10 <= len(probe.imu) <= 2.0 * 210, log.read_text()
     touch = [m for _, m in probe.touch]
     assert all(m.touching for m in touch)
     assert touch[-1].x > 0.05 and touch[-1].y < -0.03  # xf 0.75, yf 0.25: +x, -y on the plate
@@ -54,6 +53,9 @@ def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
     _, before = diagnostics_after(probe)
     _, values = diagnostics_after(probe, 2.2)
     assert values["firmware"] == "pamplate-mega 1.0.0" and values["protocol version"] == "1"
+    assert values["expected rate [Hz]"] == "200.0"  # the period the firmware's HELLO announced
+    # SENSOR frames received per second of their firmware stamps: 200 Hz kept, none lost
+    assert float(values["sensor rate on the firmware clock [Hz]"]) == pytest.approx(200.0, abs=0.5)
     for counter in ("crc errors", "framing errors", "dropped frames"):  # the port open may cut a frame; later none
         assert values[counter] == before[counter]
     board.touch(0.25, 0.75, 400)

@@ -79,6 +79,8 @@ class Bridge:
         self._throttle = Throttle(WARNING_PERIOD)
         self._lock = threading.Lock()
         self._rate_mark = (clock_ns(), 0)
+        # (sensor frames, firmware us of the last one): the rate on the firmware's own clock
+        self._last_sensor = self._firmware_rate_mark = (0, 0)
         self._resyncs_seen = 0
         self.link = SerialLink(link, self._on_frame, clock_ns, lambda text: log(1, text), commands.max_age)
 
@@ -163,6 +165,7 @@ class Bridge:
         if jump:
             self._restarted(jump)
         self.clock.observe(frame.imu_time_us, received_ns)
+        self._last_sensor = (self.sensor_frames, self.clock.unwrap(frame.imu_time_us))
         self.link.echoed(frame.command_sequence, received_ns)
         touching = frame.touching
         x, y = self.touchscreen.to_metres(frame.x_raw, frame.y_raw) if touching else (math.nan, math.nan)
@@ -182,6 +185,10 @@ class Bridge:
         then, frames_then = self._rate_mark
         self._rate_mark = (now, self.sensor_frames)
         rate = (self.sensor_frames - frames_then) / max((now - then) * 1e-9, 1e-9)
+        (frames, firmware_us), (frames_before, firmware_us_before) = self._last_sensor, self._firmware_rate_mark
+        self._firmware_rate_mark = (frames, firmware_us)
+        span = (firmware_us - firmware_us_before) * 1e-6  # [s] negative after a restart
+        firmware_rate = (frames - frames_before) / span if span > 0 else math.nan
         link, hello, status = self.link, self.link.hello, self.status
         rx, out = link.decoder.counters, link.output.counters
         expected = 1e6 / hello.sensor_period_us if hello else math.nan
@@ -192,6 +199,7 @@ class Bridge:
             ("protocol version", str(hello.protocol_version) if hello else ""),
             ("sensor rate [Hz]", f"{rate:.1f}"),
             ("expected rate [Hz]", f"{expected:.1f}"),
+            ("sensor rate on the firmware clock [Hz]", f"{firmware_rate:.1f}"),
             ("frames", str(rx.frames)),
             ("crc errors", str(rx.crc)),
             ("framing errors", str(rx.framing + rx.oversize + rx.length + rx.unknown_type)),
