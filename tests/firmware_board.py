@@ -98,15 +98,25 @@ class Board:
         return self._process.pid
 
     def _ask(self, line: str) -> dict[str, str]:
-        self._process.stdin.write(line + "\n")
-        reply = self._process.stdout.readline().split()
-        if not reply or reply[0] != "ok":
-            raise RuntimeError(f"harness: {line!r} -> {' '.join(reply) or 'no answer (exited?)'}")
-        return dict(word.split("=", 1) for word in reply[1:] if "=" in word) | {"_": " ".join(reply[1:])}
+        return self.ask_many([line])[0]
+
+    def ask_many(self, lines: list[str]) -> list[dict[str, str]]:
+        """Commands written at once (one round trip to the harness); their answers in order."""
+        self._process.stdin.write("".join(line + "\n" for line in lines))
+        answers = []
+        for line in lines:
+            reply = self._process.stdout.readline().split()
+            if not reply or reply[0] != "ok":
+                raise RuntimeError(f"harness: {line!r} -> {' '.join(reply) or 'no answer (exited?)'}")
+            answers.append(dict(word.split("=", 1) for word in reply[1:] if "=" in word) | {"_": " ".join(reply[1:])})
+        return answers
 
     def run(self, us: float) -> bytes:
         """Advance simulated time by ``us``; the bytes the firmware sent meanwhile."""
-        reply = self._ask(f"run {us}")
+        return self.ran(self._ask(f"run {us}"))
+
+    def ran(self, reply: dict[str, str]) -> bytes:
+        """The answer to a ``run`` command: time and resets noted, the bytes sent meanwhile."""
         self.time_us = float(reply["t_us"])
         self.resets = int(reply["resets"])
         self.first_byte_us = float(reply["first_us"])

@@ -82,6 +82,14 @@ class Rig:
 
     def cycle(self, valves: np.ndarray, period: float) -> tuple[int, int, int, list[int], list[int]]:
         """Read X, 1 ms later Y, the pressure and the IMU; the plant runs for ``period``."""
+        reading = self.read(valves, period)
+        if self.held is None:
+            self.plant.advance(valves, period - X_TO_Y_US * 1e-6)
+        return reading
+
+    def read(self, valves: np.ndarray, period: float) -> tuple[int, int, int, list[int], list[int]]:
+        """The first 1 ms of :meth:`cycle`: X, Y 1 ms later (the plant runs to it), the pressure and
+        the IMU (its filter stepped by ``period``); the caller advances the plant for the rest."""
         if self.held is not None:  # nothing moves
             reading = self.touch.sample(self.held, self.held)
             imu = self.imu.sample(self.held, np.zeros_like(self.held), period)
@@ -90,7 +98,6 @@ class Rig:
             self.plant.advance(valves, X_TO_Y_US * 1e-6)
             reading = self.touch.sample(at_x, self.plant.state)
             imu = self.imu.sample(self.plant.state, self.plant.state_derivative(valves), period)
-            self.plant.advance(valves, period - X_TO_Y_US * 1e-6)
         gyro = [int(v) for v in np.clip(np.rint(imu.gyro[0] * self._gyro_lsb), -32768, 32767)]
         accel = [int(v) for v in np.clip(np.rint(imu.accel[0] * self._accel_lsb), -32768, 32767)]
         return int(reading.x_raw[0]), int(reading.y_raw[0]), int(reading.pressure_raw[0]), gyro, accel
