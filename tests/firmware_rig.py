@@ -214,7 +214,7 @@ class Rig:
                 if ready and self.pacing.lockstep and self.pacing.reference.period is not None:
                     self.plant.place_ball(*self.ball)
                     placed_at, run_wall = t, time.monotonic()
-                    resets = self.board.resets
+                    resets, stalls = self.board.resets, self.pacing.stalls
                 continue
             state = self.plant.plant.state[0]
             distances.append(np.hypot(state[0], state[2]))
@@ -229,7 +229,8 @@ class Rig:
             "left the plate": float(bool(self.plant.plant.left_plate[0])),
             "board resets during the run": float(self.board.resets - resets),
             "controller periods answered": float(self.pacing.answers),
-            "stalls (controller did not answer)": float(self.pacing.stalls),
+            "stalls during the run (controller did not answer)": float(self.pacing.stalls - stalls),
+            "stalls before the run": float(stalls),
             "set-points late": float(self.pacing.references_late),
             "samples not published in time": float(self.pacing.deliveries_late),
         }

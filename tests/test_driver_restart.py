@@ -14,7 +14,6 @@ import time
 from dataclasses import replace
 
 import pytest
-
 from pamplate_driver.bridge import Bridge
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration
 from pamplate_driver.clock import AHEAD_TOLERANCE_NS, FirmwareClock

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import firmware_board as fb
 import pytest
+from pamplate_driver.parameter_ranges import DRIVER
 
 from pamplate_driver import protocol as p
-from pamplate_driver.parameter_ranges import DRIVER
 
 FROM_MARKER, PORF, WDRF = 0x80, 0x01, 0x08
 BOOT_US = 835_000  # the bootloader's wait for an upload, then the firmware's HELLO
