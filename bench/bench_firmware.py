@@ -9,16 +9,23 @@ run the driver's own decoding and calibration (protocol.StreamDecoder, the calib
 of config/driver.yaml) and the controller's ControlLoop with the centre as reference,
 so everything but the ROS transport is the real code. The ball starts 36 mm off centre.
 
-Run:  source scripts/env.sh && python bench/bench_firmware.py [--seconds 6] [--seed 1]
+With ``--ros`` the same loop runs through the real nodes instead: the firmware rig
+(tests/firmware_rig.py: firmware, plant and /clock, UART0 on a pty), the driver node on
+that pty, the controller and the reference node, all on simulated time
+(docs/firmware.md, "Closed loop through the nodes").
+
+Run:  source scripts/env.sh && python bench/bench_firmware.py [--seconds 6] [--seed 1] [--ros]
 It prints how fast the simulation ran (simulated / wall time; depends on the machine's
-load) and whether the ball is balanced.
+load, printed with it) and whether the ball is balanced.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import firmware_board as fb  # noqa: E402
+from firmware_pacing import balance  # noqa: E402
 from pamplate_control.config import build_loop, load_controller_config  # noqa: E402
 from pamplate_control.trajectories import Center  # noqa: E402
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration  # noqa: E402
@@ -85,16 +93,9 @@ def run(seconds: float, seed: int) -> dict[str, float]:
             lost += bool(rig.plant.left_plate[0])
         resets = board.resets
     wall = time.monotonic() - wall_start
-    d = np.array(distances)
-    outside = np.nonzero(d > 0.005)[0]
-    tail = d[-int(3.0 / (PERIOD_US * 1e-6)):]
     return {
         "simulated [s]": seconds, "wall [s]": wall, "speed (simulated / wall)": seconds / wall,
-        "largest distance from the centre [mm]": 1000 * d.max(),
-        "settling to 5 mm (last time outside) [s]": (outside[-1] + 1) * PERIOD_US * 1e-6 if outside.size else 0.0,
-        "distance over the last 3 s, RMS [mm]": 1000 * float(np.sqrt(np.mean(tail ** 2))),
-        "distance over the last 3 s, max [mm]": 1000 * float(tail.max()),
-        "distance at the end [mm]": 1000 * float(d[-1]),
+        **balance(np.array(distances), PERIOD_US * 1e-6, 3.0),
         "left the plate": float(lost > 0), "board resets": float(resets - 1),
     }
 
@@ -103,10 +104,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="simulated time")
     parser.add_argument("--seed", type=int, default=1, help="sensor noise seed")
+    parser.add_argument("--ros", action="store_true", help="through the driver, controller and reference nodes")
     args = parser.parse_args()
-    print("| closed loop through the firmware in simavr | |\n| --- | --- |")
-    for name, value in run(args.seconds, args.seed).items():
+    load = os.getloadavg()
+    if args.ros:
+        from firmware_rig import run_graph
+
+        with tempfile.TemporaryDirectory(prefix="pamplate-firmware-rig-") as tmp:
+            result, _ = run_graph(Path(tmp), args.seconds, seed=args.seed)
+        title = "closed loop through the firmware in simavr and the ROS nodes"
+    else:
+        result, title = run(args.seconds, args.seed), "closed loop through the firmware in simavr"
+    print(f"| {title} | |\n| --- | --- |")
+    for name, value in result.items():
         print(f"| {name} | {value:.3f} |")
+    print(f"| load average (1 min) at the start / end | {load[0]:.1f} / {os.getloadavg()[0]:.1f} |")
 
 
 if __name__ == "__main__":
