@@ -44,6 +44,7 @@ class Pacing:
     references_late: int = 0
     deliveries_late: int = 0
     answers: int = 0
+    unanswered: int = 0  # periods time went on from without their command on the wire (stalls among them)
     _commands: dict[int, float] = field(default_factory=dict)  # ValveCommand sequence -> stamp [s], not on the wire yet
     _on_wire: set[int] = field(default_factory=set)  # COMMAND sequences read before their ValveCommand arrived
     _pending: deque[tuple[int, int, int]] = field(default_factory=deque)  # SENSOR frames written, not yet published
@@ -104,6 +105,10 @@ class Pacing:
             return REFERENCE
         return None
 
+    def going_on(self, t: float) -> None:
+        """Time goes on from ``t`` [s]: counted if the controller's command due then has not come."""
+        self.unanswered += self.controller.due(t)
+
     @property
     def undelivered(self) -> int:
         """SENSOR frames written that the driver has not published yet."""
@@ -113,6 +118,7 @@ class Pacing:
         """A wait ran out of wall time: counted, and time goes on without it."""
         if what == CONTROLLER:
             self.stalls += 1
+            self.unanswered += 1
             self.controller.seen(t)
         elif what == REFERENCE:
             self.references_late += 1

@@ -178,6 +178,7 @@ class Rig:
         self.clock.publish(topics.CLOCK.type(clock=_stamp(t)))
         while (what := self.pacing.blocked(t)) is not None:
             self._wait(what, lambda w=what: self.pacing.blocked(t) != w)
+        self.pacing.going_on(t)
 
     def _wait(self, what: str, done) -> None:
         since = time.monotonic()
@@ -214,7 +215,7 @@ class Rig:
                 if ready and self.pacing.lockstep and self.pacing.reference.period is not None:
                     self.plant.place_ball(*self.ball)
                     placed_at, run_wall = t, time.monotonic()
-                    resets, stalls = self.board.resets, self.pacing.stalls
+                    resets, stalls, unanswered = self.board.resets, self.pacing.stalls, self.pacing.unanswered
                 continue
             state = self.plant.plant.state[0]
             distances.append(np.hypot(state[0], state[2]))
@@ -229,6 +230,7 @@ class Rig:
             "left the plate": float(bool(self.plant.plant.left_plate[0])),
             "board resets during the run": float(self.board.resets - resets),
             "controller periods answered": float(self.pacing.answers),
+            "periods gone on without their command on the wire": float(self.pacing.unanswered - unanswered),
             "stalls during the run (controller did not answer)": float(self.pacing.stalls - stalls),
             "stalls before the run": float(stalls),
             "set-points late": float(self.pacing.references_late),

@@ -29,7 +29,7 @@ def test_the_driver_controller_and_reference_nodes_balance_the_ball_through_the_
     # limit only catches a graph that hangs (start-up up to STARTUP, then 0.1x real time).
     result, logs = run_graph(tmp_path, seconds=2.0, domain=next_domain(), timeout=STARTUP + 60.0)
     log = "\n".join(f"--- {name}\n{path.read_text()[-2000:]}" for name, path in logs.items())
-    assert result["stalls during the run (controller did not answer)"] == 0, log  # in lock-step throughout
+    assert result["periods gone on without their command on the wire"] == 0, log  # in lock-step throughout
     assert result["samples not published in time"] == 0, log
     assert result["left the plate"] == 0 and result["board resets during the run"] == 0, log
     assert result["largest distance from the centre [mm]"] < 40, result  # placed at 36 mm

@@ -52,7 +52,13 @@ def test_a_superseded_command_is_forgotten_and_a_stall_is_counted():
     pacing.command_on_wire(2)
     assert pacing.answers == 3
     assert pacing.blocked(1.025) == CONTROLLER  # (10 ms since the last answer: the period looks 10 ms)
+    pacing.going_on(1.020)
+    assert pacing.unanswered == 0
     pacing.give_up(CONTROLLER, 1.025)
+    pacing.going_on(1.025)
+    assert pacing.unanswered == 1
+    pacing.going_on(1.035)  # on without waiting
+    assert pacing.unanswered == 2
     assert pacing.stalls == 1 and pacing.blocked(1.025) is None and pacing.blocked(1.035) == CONTROLLER
 
 
