@@ -54,8 +54,6 @@ FIRST_US = 1000  # the valves read back this far into a step (X_TO_Y_US: where R
 VALVE_PINS = 0x60  # PB5 (OC1A), PB6 (OC1B) in DDRB
 CONTACT_OHM = 400.0  # a ball's contact resistance between the plates
 TAIL = 1.0  # [s] judged at the end of the run
-#: [s] wall: while the graph starts (the controller not answering yet) time runs at most this fast
-FREE_RUN_FACTOR = 1.0
 #: The driver's wall-clock link timeouts are no use on simulated time (the rig may wait
 #: seconds for a loaded controller): a silence only ends the run when it lasts this long.
 DRIVER_PARAMS = ("serial.silence_timeout:=30.0", "realtime_priority:=0")
@@ -205,7 +203,7 @@ class Rig:
                       f"{(self.touch.touching, self.touch.x_raw, self.touch.y_raw) if self.touch else None}; "
                       f"controller: {(self.status.mode, self.status.message) if self.status else None}", flush=True)
             if not self.pacing.lockstep:  # the graph is starting: no faster than real time
-                ahead = (t - sim_start) / FREE_RUN_FACTOR - (time.monotonic() - wall_start)
+                ahead = (t - sim_start) - (time.monotonic() - wall_start)
                 if ahead > 0:
                     time.sleep(ahead)
             if placed_at is None:
