@@ -8,6 +8,11 @@ monitor (the receive times of ``touchscreen`` and ``imu``); the simulator report
 long its thread was blocked inside a publish (not runnable: a lock, not the load).
 ``--transport default`` runs the nodes with Fast DDS's default transports (shared
 memory included: the state before the fix), ``pamplate`` with theirs (UDP only).
+Each run is made from a fresh process: Fast DDS keeps the transports of a process's
+first participant, and a monitor on shared memory saw 0.67 s gaps of its own.
+A sensor gap that the controller's ticks share (both real-time processes stalled at
+once) is the machine withholding the CPUs from the real-time threads; one they do not
+share lies between the simulator's publish and the monitor (docs/control.md).
 Target: 100 joins in 60 s, no sensor gap over 20 ms, no fail-safe.
 
 Run:  source scripts/env.sh && python bench/bench_joins.py [--joins 100 --seconds 60 --repeat 3]
@@ -26,23 +31,28 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from joins import run_with_joins  # noqa: E402
+from joins import run_fresh  # noqa: E402
 from ros_processes import isolated_env, next_domain  # noqa: E402
 
 TRANSPORTS = {"default": {"PAMPLATE_DDS_TRANSPORT": "default"}, "pamplate": {}}
+#: [s] the target's longest sensor gap
+LIMIT = 0.02
 
 
 def row(transport: str, number: int, run) -> list[str]:
     gaps = np.concatenate([run.gaps("touchscreen"), run.gaps("imu")])
+    found, shared = run.long_gaps(LIMIT)
+    load = os.getloadavg()[0]
     return [
         f"{transport} #{number}",
         f"{run.joins} ({run.answered} answered)",
         f"{gaps.max() * 1e3:.1f} ms",
         f"{np.percentile(gaps, 99) * 1e3:.1f} ms",
-        f"{np.count_nonzero(gaps > 0.02)}",
+        f"{found} ({shared})",
         f"{run.publish_blocked_max * 1e3:.1f} ms",
         str(run.failsafes),
         "yes" if run.ball_left else "no",
+        f"{load:.1f}",
     ]
 
 
@@ -60,17 +70,18 @@ def main() -> None:
         "joins",
         "sensor max gap",
         "sensor p99 gap",
-        "gaps > 20 ms",
+        "gaps > 20 ms (shared by the controller's ticks)",
         "sim publish blocked max",
         "fail-safes",
         "ball left",
+        "load average (1 min)",
     ]
     rows = []
     for number in range(1, args.repeat + 1):
         for transport in chosen:
             env = isolated_env(next_domain(), **TRANSPORTS[transport])
             with tempfile.TemporaryDirectory() as logs:
-                run = run_with_joins(env, Path(logs), args.joins, args.seconds, args.at_once, realtime_monitor=True)
+                run = run_fresh(env, Path(logs), args.joins, args.seconds, at_once=args.at_once, realtime_monitor=True)
             rows.append(row(transport, number, run))
             print(" | ".join(rows[-1]), flush=True)
     load = os.getloadavg()

@@ -5,12 +5,20 @@ The graph (simulator in real time, controller, reference) runs as ``ros2 run`` s
 it; ``bench/join_and_leave.py`` processes join it with Fast DDS's defaults (as a
 user's ``ros2`` tool does) a few at a time, each asking one thing and leaving. A
 monitor in this process, a participant like the nodes, records when the sensor
-samples arrive, the controller's mode and the simulator's diagnostics.
+samples arrive (and their stamps), the controller's ticks and mode and the simulator's
+diagnostics.
+
+Fast DDS reads its transport configuration once per process: a second monitor in the
+same process keeps the first one's transports (measured: a monitor made after one on
+Fast DDS's defaults still opened shared-memory ports under the loopback profile). The
+monitor checks its own transports against the nodes' (:func:`_check_transports`), and
+the benchmark runs every graph from a fresh process.
 """
 
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -31,8 +39,10 @@ NODES = (("pamplate_sim", "simulator"), ("pamplate_control", "controller"), ("pa
 class JoinRun:
     joins: int = 0
     answered: int = 0
-    touch_arrivals: list = field(default_factory=list)  # [s] monotonic
-    imu_arrivals: list = field(default_factory=list)
+    #: (arrival, stamp) [s] per message, both wall time (real time: the stamps are wall time)
+    touch: list = field(default_factory=list)
+    imu: list = field(default_factory=list)
+    ticks: list = field(default_factory=list)  # controller status: (arrival, stamp of its tick)
     modes: list = field(default_factory=list)  # controller mode per status message
     sim_values: list = field(default_factory=list)  # the simulator's diagnostics values, one dict a message
 
@@ -43,7 +53,19 @@ class JoinRun:
 
     def gaps(self, which: str) -> np.ndarray:
         """[s] time between consecutive arrivals."""
-        return np.diff(np.asarray(self.touch_arrivals if which == "touchscreen" else self.imu_arrivals))
+        return np.diff(_column(self.touch if which == "touchscreen" else self.imu, 0))
+
+    def long_gaps(self, limit: float) -> tuple[int, int]:
+        """Sensor gaps (touchscreen and imu) longer than ``limit``: how many, and how
+        many of them the controller's ticks share (:func:`shared_with_ticks`)."""
+        ticks = _column(self.ticks, 1)
+        found = shared = 0
+        for samples in (self.touch, self.imu):
+            arrivals = _column(samples, 0)
+            for before, after in gap_intervals(arrivals, limit):
+                found += 1
+                shared += shared_with_ticks(before, after, ticks, limit)
+        return found, shared
 
     @property
     def publish_blocked_max(self) -> float:
@@ -54,6 +76,46 @@ class JoinRun:
     @property
     def ball_left(self) -> bool:
         return any(v.get("ball_on_plate") == "false" for v in self.sim_values)
+
+
+def _column(pairs: list, index: int) -> np.ndarray:
+    return np.asarray([p[index] for p in pairs], dtype=float)
+
+
+def gap_intervals(arrivals: np.ndarray, limit: float) -> list[tuple[float, float]]:
+    """(last arrival before, first arrival after) of every gap longer than ``limit``."""
+    where = np.nonzero(np.diff(arrivals) > limit)[0]
+    return [(arrivals[i], arrivals[i + 1]) for i in where]
+
+
+def shared_with_ticks(start: float, end: float, tick_stamps: np.ndarray, limit: float) -> bool:
+    """Whether the controller, another process, stopped ticking too during the sensor
+    gap ``start``-``end``: its ticks (stamped when they ran) leave a gap longer than
+    ``limit`` that overlaps it. Both real-time processes stalled at once: the machine
+    withheld the CPUs from the real-time threads. A gap the ticks do not share lies
+    between the simulator's publish and the monitor (the simulator alone, DDS, or the
+    monitor)."""
+    return any(a < end and b > start for a, b in gap_intervals(tick_stamps, limit))
+
+
+def on_shared_memory() -> bool:
+    """Whether this process holds Fast DDS shared-memory ports (its participants use that transport)."""
+    for fd in os.listdir("/proc/self/fd"):
+        with contextlib.suppress(OSError):  # an fd closed meanwhile
+            if os.readlink(f"/proc/self/fd/{fd}").startswith("/dev/shm/fastrtps_"):
+                return True
+    return False
+
+
+def _check_transports(nodes_on_shared_memory: bool) -> None:
+    """The monitor must measure through the nodes' transports, not another process-wide choice."""
+    mine = on_shared_memory()
+    if mine != nodes_on_shared_memory:
+        raise RuntimeError(
+            f"the monitor is {'' if mine else 'not '}on Fast DDS shared memory, the nodes are "
+            f"{'' if nodes_on_shared_memory else 'not'}: Fast DDS keeps the transports of the first participant "
+            "of a process; run each graph from a fresh process"
+        )
 
 
 @contextlib.contextmanager
@@ -83,13 +145,28 @@ def _monitor(run: JoinRun, domain: int, env: dict[str, str]):
         # No rclpy signal handlers: Ctrl-C must end the run (and stop the nodes), not only the monitor.
         rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node("join_monitor", context=context)
-    now = time.monotonic
+    try:
+        # The nodes keep Fast DDS's defaults (shared memory for LOCALHOST) when udp_only changes nothing.
+        _check_transports(nodes_on_shared_memory=not changes)
+    except RuntimeError:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        raise
+
+    def record(into: list, stamp) -> None:
+        into.append((time.time(), stamp.sec + stamp.nanosec * 1e-9))
+
     node.create_subscription(
-        topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, lambda _: run.touch_arrivals.append(now()), topics.SENSOR
+        topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, lambda m: record(run.touch, m.header.stamp), topics.SENSOR
     )
-    node.create_subscription(topics.IMU.type, topics.IMU.name, lambda _: run.imu_arrivals.append(now()), topics.SENSOR)
+    node.create_subscription(topics.IMU.type, topics.IMU.name, lambda m: record(run.imu, m.header.stamp), topics.SENSOR)
+
+    def on_status(msg) -> None:
+        record(run.ticks, msg.header.stamp)
+        run.modes.append(msg.mode)
+
     status = topics.CONTROLLER_STATUS
-    node.create_subscription(status.type, status.name, lambda m: run.modes.append(m.mode), status.qos)
+    node.create_subscription(status.type, status.name, on_status, status.qos)
 
     def on_diagnostics(msg):
         for s in msg.status:
@@ -113,8 +190,8 @@ def run_with_joins(
 
     domain = int(env["ROS_DOMAIN_ID"])
     run = JoinRun()
-    nodes = [start(pkg, exe, env=env, log=log_dir / f"{exe}.log") for pkg, exe in NODES]
     context, node = _monitor(run, domain, env)
+    nodes = [start(pkg, exe, env=env, log=log_dir / f"{exe}.log") for pkg, exe in NODES]
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     done = threading.Event()
@@ -128,7 +205,7 @@ def run_with_joins(
     try:
         if not wait_for(lambda: 1 in run.modes, 90):
             raise AssertionError("the controller never became active: " + (log_dir / "controller.log").read_text())
-        first = len(run.touch_arrivals), len(run.imu_arrivals), len(run.modes)
+        first = len(run.touch), len(run.imu), len(run.ticks)
         began = time.monotonic()
         while run.joins < joins or time.monotonic() - began < seconds:
             run.answered += sum(1 for p in joiners if p.poll() == 0)
@@ -149,7 +226,7 @@ def run_with_joins(
         node.destroy_node()
         rclpy.shutdown(context=context)
         codes = [stop(p) for p in nodes]
-    del run.touch_arrivals[: first[0]], run.imu_arrivals[: first[1]], run.modes[: first[2]]
+    del run.touch[: first[0]], run.imu[: first[1]], run.ticks[: first[2]], run.modes[: first[2]]
     assert codes == [0, 0, 0], codes
     return run
 
@@ -157,3 +234,10 @@ def run_with_joins(
 def _spin(executor, done: threading.Event) -> None:
     while not done.is_set():
         executor.spin_once(timeout_sec=0.05)
+
+
+def run_fresh(env: dict[str, str], log_dir: Path, joins: int, seconds: float, **options) -> JoinRun:
+    """:func:`run_with_joins` in a fresh process, so that its monitor's transports are
+    the nodes' whatever participants this process made before."""
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(run_with_joins, (env, log_dir, joins, seconds), options)

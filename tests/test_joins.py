@@ -9,6 +9,8 @@ What the process test asserts is the mechanism, not wall-clock gaps: the simulat
 measures how long its thread slept inside a sample's publish (wall time less CPU time
 less run-queue wait), which a busy machine does not lengthen but a held DDS lock does.
 Sensor gaps and fail-safes over 100 joins are the benchmark's (bench/bench_joins.py).
+The monitor that measures them runs in a fresh process with the nodes' transports: one
+on shared memory saw 0.67 s gaps of its own that the controller never saw.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
-from joins import run_with_joins
+from joins import gap_intervals, run_fresh, shared_with_ticks
 from pamplate_runtime.blocking import BlockedTime
 from ros_processes import isolated_env
 
@@ -32,7 +35,7 @@ BLOCKED_LIMIT = 0.02
 
 
 def test_joining_tools_do_not_block_the_simulators_publishing(tmp_path):
-    run = run_with_joins(isolated_env(), tmp_path, joins=12, seconds=0.0)
+    run = run_fresh(isolated_env(), tmp_path, joins=12, seconds=0.0)
     assert run.answered == run.joins == 12  # tools with Fast DDS's defaults still reach the nodes
     assert run.publish_blocked_max < BLOCKED_LIMIT, f"{run.publish_blocked_max * 1e3:.1f} ms"
 
@@ -40,8 +43,10 @@ def test_joining_tools_do_not_block_the_simulators_publishing(tmp_path):
 @pytest.mark.parametrize(
     "environ, changes",
     [
-        ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
-         {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT", "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}),
+        (
+            {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"},
+            {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SYSTEM_DEFAULT", "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)},
+        ),
         ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}),
         ({}, {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}),  # rcl's default range is SUBNET
     ],
@@ -88,3 +93,38 @@ def test_blocked_time_counts_sleeping_not_computing_or_waiting_for_a_cpu():
             rival.wait()
     assert blocked.take_window() < 0.01
     assert blocked.longest_ever > 0.04
+
+
+#: Two monitors in one process: the first on Fast DDS's defaults, the second meant for nodes on UDP.
+SECOND_MONITOR = """
+import sys
+sys.path.insert(0, {tests!r})
+from joins import JoinRun, _monitor
+from ros_processes import isolated_env
+for extra in ({{"PAMPLATE_DDS_TRANSPORT": "default"}}, {{}}):
+    env = isolated_env(**extra)
+    try:
+        context, node = _monitor(JoinRun(), int(env["ROS_DOMAIN_ID"]), env)
+    except RuntimeError as error:
+        print("refused:", error)
+        break
+    node.destroy_node()
+    context.try_shutdown()
+"""
+
+
+def test_a_monitor_that_would_not_use_the_nodes_transports_is_refused():
+    tests = str(Path(__file__).parent)
+    done = subprocess.run(
+        [sys.executable, "-c", SECOND_MONITOR.format(tests=tests)], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    assert "refused: the monitor is on Fast DDS shared memory, the nodes are not" in done.stdout, done.stdout
+
+
+def test_sensor_gaps_are_told_apart_by_whether_the_controllers_ticks_share_them():
+    arrivals = np.array([0.0, 0.005, 0.010, 0.050, 0.055, 0.100, 0.105])  # gaps 10-50 ms and 55-100 ms
+    assert gap_intervals(arrivals, 0.02) == [(0.010, 0.050), (0.055, 0.100)]
+    ticks = np.concatenate([np.arange(0.0, 0.015, 0.005), np.arange(0.045, 0.110, 0.005)])  # stopped 10-45 ms
+    assert shared_with_ticks(0.010, 0.050, ticks, 0.02)
+    assert not shared_with_ticks(0.055, 0.100, ticks, 0.02)
