@@ -116,7 +116,7 @@ def test_launch_file_starts_what_the_graph_says(monkeypatch, mode, record):
     description = runpy.run_path(str(LAUNCH_FILE))["generate_launch_description"]()
     arguments = {c.args[0]: c.kwargs["default_value"] for c in description.args[0]
                  if type(c).__name__ == "DeclareLaunchArgument"}
-    assert set(arguments) == {"mode", "port", "reference", "record", "config_dir", "namespace"}
+    assert set(arguments) == {"mode", "port", "reference", "record", "config_dir", "namespace", "lockstep"}
     opaque = next(c for c in description.args[0] if type(c).__name__ == "OpaqueFunction")
     context = {**arguments, "mode": mode, "record": record, "reference": "circle", "config_dir": str(CONFIG)}
     actions = opaque.kwargs["function"](context)

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import rclpy
 import yaml
 from hypothesis import given
@@ -52,6 +53,8 @@ def declared(node_kwargs: dict, tmp_path: Path, name: str, default):
     try:
         node = rclpy.create_node(node_kwargs["name"], context=context)
         try:
+            if node.has_parameter(name):  # use_sim_time: every node declares it
+                return node.get_parameter(name).value
             return node.declare_parameter(name, default).value
         finally:
             node.destroy_node()
@@ -73,6 +76,29 @@ def test_the_port_argument_takes_effect_in_a_namespace(monkeypatch, tmp_path):
     assert declared(nodes["driver"], tmp_path, "serial.baud", 1) == 250000
     assert declared(nodes["reference"], tmp_path, "trajectory", "unset") == "figure8"
     assert declared(nodes["controller"], tmp_path, "plant.ball_mass", 1.0) == 0.067  # plant.yaml applies too
+
+
+def test_the_lockstep_argument_puts_the_graph_on_simulated_time(monkeypatch, tmp_path):
+    nodes = {n["name"]: n for n in launched_nodes(monkeypatch, lockstep="true", record="/tmp/run/bag")}
+    assert declared(nodes["simulator"], tmp_path, "lockstep", False) is True
+    assert declared(nodes["simulator"], tmp_path, "lockstep_period", 1.0) == 1.0 / 200.0  # controller.yaml's rate
+    for name in ("simulator", "controller"):
+        assert declared(nodes[name], tmp_path, "realtime_priority", 7) == 0
+    for name in ("controller", "reference", "recorder"):
+        assert declared(nodes[name], tmp_path, "use_sim_time", False) is True
+    assert declared(nodes["simulator"], tmp_path, "use_sim_time", True) is False  # it publishes /clock
+
+
+def test_without_the_lockstep_argument_the_graph_runs_in_real_time(monkeypatch, tmp_path):
+    nodes = {n["name"]: n for n in launched_nodes(monkeypatch)}
+    assert declared(nodes["simulator"], tmp_path, "lockstep", True) is False
+    assert declared(nodes["controller"], tmp_path, "realtime_priority", 7) == 50
+    assert declared(nodes["controller"], tmp_path, "use_sim_time", True) is False
+
+
+def test_the_lockstep_argument_needs_the_simulator(monkeypatch):
+    with pytest.raises(ValueError, match="lockstep:=true needs mode:=sim"):
+        launched_nodes(monkeypatch, lockstep="true", mode="hardware")
 
 
 @given(expected=st.dictionaries(st.sampled_from("abcd"), st.one_of(st.integers(), st.floats(allow_nan=False),

@@ -7,6 +7,7 @@ first, driver last), the report.
 
     ros2 launch pamplate_bringup pamplate.launch.py mode:=sim reference:=circle record:=/tmp/run1/bag
     ros2 launch pamplate_bringup pamplate.launch.py mode:=hardware port:=/dev/ttyUSB0 namespace:=rig1
+    ros2 launch pamplate_bringup pamplate.launch.py lockstep:=true   # simulated time, as launch --lockstep
 
 The overrides (``reference:=``, ``port:=``, ``record:=``) go to each node in a parameters
 file keyed like its own YAML (``/**/<node>``) and given after it, so they win over it (a
@@ -33,6 +34,10 @@ def _nodes(context):
 
     config_dir = Path(arg("config_dir") or Path(get_package_share_directory("pamplate_bringup")) / "config")
     parameters = {"reference": {graph.TRAJECTORY_PARAMETER: arg("reference")}} if arg("reference") else {}
+    if arg("lockstep") == "true":
+        if arg("mode") != "sim":
+            raise ValueError("lockstep:=true needs mode:=sim (the rig runs in real time)")
+        parameters = graph.lockstep_parameters(parameters, config_dir, record=bool(arg("record")))
     specs = graph.nodes(arg("mode"), record=Path(arg("record")) if arg("record") else None,
                         port=arg("port") or None, parameters=parameters)
     overrides_dir = Path(tempfile.mkdtemp(prefix="pamplate-launch-"))
@@ -58,5 +63,8 @@ def generate_launch_description():
         DeclareLaunchArgument("record", default_value="", description="bag directory to record to (empty: none)"),
         DeclareLaunchArgument("config_dir", default_value="", description="YAML directory (default: installed)"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node, e.g. rig1"),
+        DeclareLaunchArgument("lockstep", default_value="false", choices=["true", "false"],
+                              description="simulated time in lock-step with the controller (mode:=sim): the "
+                                          "simulator advances one control period once the controller answered it"),
         OpaqueFunction(function=_nodes),
     ])

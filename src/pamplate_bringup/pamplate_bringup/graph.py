@@ -20,6 +20,12 @@ TRAJECTORY_PARAMETER = "trajectory"
 DRIVER_PORT_PARAMETER = "serial.port"
 #: Parameters of every node (the ``/**`` section): the physical plant.
 PLANT_CONFIG = "plant.yaml"
+SIMULATOR = "simulator"
+SIM_LOCKSTEP = "lockstep"
+SIM_LOCKSTEP_PERIOD = "lockstep_period"
+CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
+USE_SIM_TIME = "use_sim_time"
+REALTIME_PRIORITY = "realtime_priority"
 
 
 @dataclass(frozen=True)
@@ -116,3 +122,29 @@ def nodes(mode: str = "sim", *, record: Path | None = None, experiment_config: P
 def stop_order(graph: list[NodeSpec]) -> list[NodeSpec]:
     """Controller first (valves stop being commanded), the driver last (it leaves them neutral)."""
     return sorted(graph, key=lambda spec: spec.stop_rank)
+
+
+def lockstep_parameters(parameters: dict, config_dir: Path, record: bool) -> dict:
+    """``parameters`` with the simulator in lock-step at the controller's period, the others on /clock."""
+    controller = parameters.get("controller", {})
+    rate = controller.get(CONTROLLER_RATE, _yaml_parameter(config_dir / "controller.yaml", CONTROLLER_RATE))
+    if not (isinstance(rate, (int, float)) and rate > 0):
+        raise ValueError(f"lock-step: the controller's {CONTROLLER_RATE} must be > 0 Hz, got {rate!r}")
+    parameters = {node: dict(values) for node, values in parameters.items()}
+    parameters.setdefault(SIMULATOR, {}).update({SIM_LOCKSTEP: True, SIM_LOCKSTEP_PERIOD: 1.0 / rate})
+    # Normal scheduling: under SCHED_FIFO the pair ran ahead of every other node on a busy
+    # machine (the recorder lost half the messages, the launcher's clock lagged 2 s).
+    for node in (SIMULATOR, "controller"):
+        parameters.setdefault(node, {})[REALTIME_PRIORITY] = 0
+    for node in ("reference", "controller", *(("recorder",) if record else ())):
+        parameters.setdefault(node, {})[USE_SIM_TIME] = True
+    return parameters
+
+
+def _yaml_parameter(path: Path, name: str):
+    """``name`` from the first section of a parameters file that sets it (None if none does)."""
+    for section in yaml.safe_load(path.read_text()).values():
+        values = section.get("ros__parameters", {})
+        if name in values:
+            return values[name]
+    return None

@@ -34,19 +34,14 @@ from rclpy.signals import SignalHandlerOptions
 from pamplate_bringup import cores, experiment_config, graph
 from pamplate_bringup.experiment_config import runs_dir
 from pamplate_bringup.experiment_data import START_EVENT, STOP_EVENT
+from pamplate_bringup.graph import SIMULATOR, lockstep_parameters
 from pamplate_bringup.processes import Supervisor, describe_exit, executable, node_environment
 from pamplate_bringup.recorder_node import RECORDING_FAILED
 from pamplate_bringup.scenario import Scenario, ScenarioError, load_scenarios
 from pamplate_bringup.scenario_runner import ScenarioRunner
 
 SETTLE = 1.0             # [s] the graph must look complete this long before t = 0
-SIMULATOR = "simulator"
 SIM_PAUSED = "paused"    # the simulator's parameter: the launcher starts it paused
-SIM_LOCKSTEP = "lockstep"
-SIM_LOCKSTEP_PERIOD = "lockstep_period"
-CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
-USE_SIM_TIME = "use_sim_time"
-REALTIME_PRIORITY = "realtime_priority"
 POLL = 0.02              # [s]
 
 
@@ -149,32 +144,6 @@ def build_scenario(args, config_dir: Path) -> Scenario:
     if duration is not None and duration <= 0:
         raise ScenarioError(f"--duration must be > 0 s, got {duration}")
     return Scenario(base.name, base.description, mode, duration, parameters, base.events)
-
-
-def lockstep_parameters(parameters: dict, config_dir: Path, record: bool) -> dict:
-    """``parameters`` with the simulator in lock-step at the controller's period, the others on /clock."""
-    controller = parameters.get("controller", {})
-    rate = controller.get(CONTROLLER_RATE, _yaml_parameter(config_dir / "controller.yaml", CONTROLLER_RATE))
-    if not (isinstance(rate, (int, float)) and rate > 0):
-        raise ScenarioError(f"--lockstep: the controller's {CONTROLLER_RATE} must be > 0 Hz, got {rate!r}")
-    parameters = {node: dict(values) for node, values in parameters.items()}
-    parameters.setdefault(SIMULATOR, {}).update({SIM_LOCKSTEP: True, SIM_LOCKSTEP_PERIOD: 1.0 / rate})
-    # Normal scheduling: under SCHED_FIFO the pair ran ahead of every other node on a busy
-    # machine (the recorder lost half the messages, the launcher's clock lagged 2 s).
-    for node in (SIMULATOR, "controller"):
-        parameters.setdefault(node, {})[REALTIME_PRIORITY] = 0
-    for node in ("reference", "controller", *(("recorder",) if record else ())):
-        parameters.setdefault(node, {})[USE_SIM_TIME] = True
-    return parameters
-
-
-def _yaml_parameter(path: Path, name: str):
-    """``name`` from the first section of a parameters file that sets it (None if none does)."""
-    for section in yaml.safe_load(path.read_text()).values():
-        values = section.get("ros__parameters", {})
-        if name in values:
-            return values[name]
-    return None
 
 
 class Launch:
