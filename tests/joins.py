@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -239,5 +240,10 @@ def _spin(executor, done: threading.Event) -> None:
 def run_fresh(env: dict[str, str], log_dir: Path, joins: int, seconds: float, **options) -> JoinRun:
     """:func:`run_with_joins` in a fresh process, so that its monitor's transports are
     the nodes' whatever participants this process made before."""
-    with multiprocessing.get_context("spawn").Pool(1) as pool:
+    with multiprocessing.get_context("spawn").Pool(1, initializer=_exit_on_sigterm) as pool:
         return pool.apply(run_with_joins, (env, log_dir, joins, seconds), options)
+
+
+def _exit_on_sigterm() -> None:
+    """The pool ends its worker with SIGTERM (a timeout, Ctrl-C): unwind, so that the run stops its nodes."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
