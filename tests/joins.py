@@ -180,12 +180,19 @@ def _monitor(run: JoinRun, domain: int, env: dict[str, str]):
 
 
 def run_with_joins(
-    env: dict[str, str], log_dir: Path, joins: int, seconds: float, at_once: int = 2, realtime_monitor: bool = False
+    env: dict[str, str],
+    log_dir: Path,
+    joins: int,
+    seconds: float,
+    at_once: int = 2,
+    realtime_monitor: bool = False,
+    answer_timeout: float = 10.0,
 ) -> JoinRun:
     """Balance for at least ``seconds`` while ``joins`` participants join and leave,
     ``at_once`` at a time, once the controller is active. ``realtime_monitor``: this
     process's threads go SCHED_FIFO 50 as the nodes' (a monitor starved by the load
-    would see gaps of its own); the joiners it starts run normally."""
+    would see gaps of its own); the joiners it starts run normally, each given
+    ``answer_timeout`` [s] to be answered (its start-up included)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -213,11 +220,12 @@ def run_with_joins(
             joiners = [p for p in joiners if p.poll() is None]
             if run.joins < joins and len(joiners) < at_once:
                 kind = KINDS[run.joins % len(KINDS)]
-                joiners.append(subprocess.Popen([sys.executable, str(JOINER), kind], env=env))
+                command = [sys.executable, str(JOINER), kind, "--timeout", str(answer_timeout)]
+                joiners.append(subprocess.Popen(command, env=env))
                 run.joins += 1
             time.sleep(0.02)
         for p in joiners:
-            run.answered += p.wait(60) == 0
+            run.answered += p.wait(answer_timeout + 60) == 0
         time.sleep(1.5)  # one more diagnostics message of the simulator
     finally:
         for p in joiners:

@@ -35,7 +35,8 @@ BLOCKED_LIMIT = 0.02
 
 
 def test_joining_tools_do_not_block_the_simulators_publishing(tmp_path):
-    run = run_fresh(isolated_env(), tmp_path, joins=12, seconds=0.0)
+    # At load 19 one joiner of 12 was not answered within 10 s (its start-up included): the time is not judged here.
+    run = run_fresh(isolated_env(), tmp_path, joins=12, seconds=0.0, answer_timeout=120.0)
     assert run.answered == run.joins == 12  # tools with Fast DDS's defaults still reach the nodes
     assert run.publish_blocked_max < BLOCKED_LIMIT, f"{run.publish_blocked_max * 1e3:.1f} ms"
 
