@@ -129,3 +129,51 @@ def test_sensor_gaps_are_told_apart_by_whether_the_controllers_ticks_share_them(
     ticks = np.concatenate([np.arange(0.0, 0.015, 0.005), np.arange(0.045, 0.110, 0.005)])  # stopped 10-45 ms
     assert shared_with_ticks(0.010, 0.050, ticks, 0.02)
     assert not shared_with_ticks(0.055, 0.100, ticks, 0.02)
+
+
+#: A run that never ends on its own, cut short once its simulator is up (as a pytest-timeout would).
+CUT_SHORT = """
+import os, sys, time
+sys.path.insert(0, {tests!r})
+from pathlib import Path
+from joins import run_fresh
+from ros_processes import isolated_env
+from test_joins import graph_processes
+env = isolated_env()
+print(env["ROS_DOMAIN_ID"], flush=True)
+import threading
+def cut_short():
+    deadline = time.monotonic() + 240
+    while not graph_processes(env["ROS_DOMAIN_ID"]) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    print("nodes up" if graph_processes(env["ROS_DOMAIN_ID"]) else "no nodes", flush=True)
+    os.kill(os.getpid(), 2)  # SIGINT: KeyboardInterrupt in the main thread, inside the pool's apply
+threading.Thread(target=cut_short, daemon=True).start()
+run_fresh(env, Path({logs!r}), joins=10**6, seconds=1e9)
+"""
+
+
+def graph_processes(domain: str) -> list[int]:
+    """Pids of the pamplate nodes running on ROS domain ``domain``."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes()
+            environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+        if b"/lib/pamplate_" in command and f"ROS_DOMAIN_ID={domain}".encode() in environ:
+            found.append(int(pid))
+    return found
+
+
+def test_a_run_cut_short_stops_its_nodes(tmp_path):
+    tests = str(Path(__file__).parent)
+    script = CUT_SHORT.format(tests=tests, logs=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=280)
+    domain = done.stdout.split()[0]
+    assert "nodes up" in done.stdout and "KeyboardInterrupt" in done.stderr, done.stdout + done.stderr
+    left = graph_processes(domain)
+    for pid in left:  # no strays, whatever the outcome
+        os.kill(pid, 9)
+    assert left == []
