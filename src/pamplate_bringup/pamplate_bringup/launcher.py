@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import array
+import math
 import os
 import signal
 import sys
@@ -64,7 +65,8 @@ def unapplied_overrides(node: str, expected: dict[str, object], got: dict[str, o
         if have == value and type(have) is type(value):
             continue
         hint = ""
-        if isinstance(value, float) and isinstance(have, int) and not isinstance(have, bool):
+        # round(inf) raises: an infinite override gets no integer to suggest
+        if isinstance(value, float) and math.isfinite(value) and isinstance(have, int) and not isinstance(have, bool):
             hint = f"; it is an integer parameter: write {name}={round(value)}"
         elif isinstance(value, int) and isinstance(have, float):
             hint = f"; it is a real-valued parameter: write {name}={float(value)}"
