@@ -18,6 +18,10 @@
     command_max_age: 0.1         # [s] refuse commands stamped longer ago (or > 10 ms ahead), as the driver's commands.max_age
     diagnostics_period: 1.0      # [s] of simulated time between /diagnostics messages
     seed: -1                     # noise seed; -1 draws a fresh one
+    # -1: simulate the plant of plant.yaml. >= 0: a plant drawn with this seed around it (every
+    # parameter within +-20 %, every effect of docs/model.md section 9 at a realistic level; the
+    # delays are not simulated here), named in the log and in /diagnostics ("simulated plant").
+    randomize_seed: -1
     initial_x: 0.0               # [m] ball position after start-up and sim/reset
     initial_y: 0.0               # [m]
     paused: false                # time stands still (no steps, no messages) until set false; the launcher starts paused

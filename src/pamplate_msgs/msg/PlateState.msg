@@ -16,3 +16,8 @@ float64 theta_y          # [rad] plate angle, ball-y direction
 float64 theta_y_dot      # [rad/s]
 float64 dp_x             # [Pa] pressure difference p_A - p_B of muscle pair x
 float64 dp_y             # [Pa] pressure difference p_A - p_B of muscle pair y
+# Simulator only (state/true; always false on an estimate): the plate met its mechanical
+# end stop along that axis (|theta| reached the limit, the angle saturated with an impact)
+# at least once since the previous message.
+bool at_end_stop_x
+bool at_end_stop_y

@@ -13,7 +13,8 @@ keeps the cost per simulated second constant and identical across the N plants;
 With :class:`pamplate_sim.effects.PlantEffects` the plants differ from the design model
 (docs/model.md); the Bouc-Wen hysteresis adds two integrator rows, and the end stops
 act after each step (the angle saturates, the rate reverses with the restitution):
-``touched_end_stop`` latches for a plant that met one.
+``end_stop_steps`` counts, per axis and plant, the steps that ended at a stop, and
+``touched_end_stop`` is true for a plant that ever met one.
 
 A ball that leaves the plate (|x| > w/2 or |y| > l/2) is an event: ``left_plate``
 latches, ``left_at`` holds the crossing time (interpolated within the step), and
@@ -52,31 +53,44 @@ class BatchPlant:
         if not (np.isfinite(dt) and 0 < dt <= MAX_STEP):
             raise ValueError(f"dt must be in (0, {MAX_STEP}] s, got {dt}")
         n = x0.shape[0]
+        self.dt = float(dt)
+        self.t = 0.0
+        extra = EXTRA_STATES if effects is not None and effects.has_hysteresis else 0
+        self._s = np.zeros((STATE_SIZE + extra, n))  # (10 [+2], N): every state row contiguous
+        self._s[:STATE_SIZE] = x0.T
+        self.set_model(params, effects)
+        self.end_stop_steps = np.zeros((2, n), dtype=np.int64)  # per axis (theta_x, theta_y) and plant
+        self.left_plate = np.zeros(n, dtype=bool)
+        self.left_at = np.full(n, np.nan)
+        self._latch_off_plate(self._s, self._s, self.t, self.t)
+
+    def set_model(self, params: PlantParams | Sequence[PlantParams], effects: PlantEffects | None = None) -> None:
+        """New physics from now on, the state kept; the effects keep or lack the hysteresis as before."""
+        n = self.n
         if not isinstance(params, PlantParams):
             if len(params) != n:
                 raise ValueError(f"got {len(params)} parameter sets for {n} plants")
             params = stack_params(params)
         if params.size not in (None, n):
             raise ValueError(f"parameter arrays have {params.size} entries for {n} plants")
+        extra = EXTRA_STATES if effects is not None and effects.has_hysteresis else 0
+        if STATE_SIZE + extra != self._s.shape[0]:
+            raise ValueError("the new effects add or drop the hysteresis states: make a new BatchPlant")
         self.params, self.effects = params, effects
         self._terms = None if effects is None else effect_terms(effects, params)
-        self.dt = float(dt)
-        self.t = 0.0
-        extra = EXTRA_STATES if effects is not None and effects.has_hysteresis else 0
-        self._s = np.zeros((STATE_SIZE + extra, n))  # (10 [+2], N): every state row contiguous
-        self._s[:STATE_SIZE] = x0.T
         if effects is not None and effects.has_end_stop:
             self._stops = (effects.axis("end_stop"), effects.axis("restitution"))
         else:
             self._stops = None
-        self.touched_end_stop = np.zeros(n, dtype=bool)
-        self.left_plate = np.zeros(n, dtype=bool)
-        self.left_at = np.full(n, np.nan)
-        self._latch_off_plate(self._s, self._s, self.t, self.t)
 
     @property
     def n(self) -> int:
         return self._s.shape[1]
+
+    @property
+    def touched_end_stop(self) -> np.ndarray:
+        """(N,) bool: the plant met an end stop (either axis) since it was made."""
+        return (self.end_stop_steps > 0).any(axis=0)
 
     @property
     def state(self) -> np.ndarray:
@@ -135,7 +149,9 @@ class BatchPlant:
         k1 += 2.0 * k2
         new = s + (h / 6.0) * k1
         if self._stops is not None:
-            self.touched_end_stop |= end_stops(new, *self._stops)
+            at_stop = end_stops(new, *self._stops)
+            if at_stop is not None:
+                self.end_stop_steps += at_stop
         if self.left_plate.any():
             new[:, self.left_plate] = s[:, self.left_plate]
         self._latch_off_plate(s, new, self.t, self.t + h)

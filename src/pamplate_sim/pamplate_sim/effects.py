@@ -22,7 +22,7 @@ Plant (in the equations of motion):
   ``supply_drop`` [-] (the gain lost at full opening, the supply sagging under flow).
 * ``end_stop`` [rad]: the plate's mechanical limit; at it the angle saturates and the
   rate reverses with ``restitution`` [-] (an impact); :class:`pamplate_sim.batch.BatchPlant`
-  flags every plant that touched it.
+  counts, per axis and plant, the steps that ended at it (``end_stop_steps``).
 
 Sensors (applied by the closed loop's sensor path): ``gyro_scale`` [-] (gyro reads
 (1 + s) times the rate), ``touch_nonlinearity`` [-] (a cubic bow of the touchscreen:
@@ -167,14 +167,15 @@ def hysteresis_rate(z: np.ndarray, dp_rate: np.ndarray, e: EffectTerms) -> np.nd
     return dp_rate / e.hysteresis_width * np.where(toward, 1.0 - np.abs(z), 1.0)
 
 
-def end_stops(s: np.ndarray, limit: np.ndarray, restitution: np.ndarray) -> np.ndarray:
-    """Apply the end stops in place to the axis-first state ``s``; plants at one (N,) bool."""
+def end_stops(s: np.ndarray, limit: np.ndarray, restitution: np.ndarray) -> np.ndarray | None:
+    """Apply the end stops in place to the axis-first state ``s``; the axes at one (2, N)
+    bool, None when no plant is at one."""
     ang, rate = s[4:8:2], s[5:8:2]
     over = np.abs(ang) > limit
     if not over.any():
-        return np.zeros(s.shape[1], dtype=bool)
+        return None
     side = np.sign(ang)
     s[4:8:2] = np.where(over, side * limit, ang)
     outward = over & (rate * side > 0)
     s[5:8:2] = np.where(outward, -restitution * rate, rate)
-    return over.any(axis=0)
+    return over

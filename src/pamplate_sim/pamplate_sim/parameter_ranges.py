@@ -47,6 +47,7 @@ SIMULATOR = {
     "lockstep_timeout": Range(0.01, 600.0),  # [s] wall time a stalled controller is waited for
     "diagnostics_period": Range(0.01, 60.0),  # [s]
     "seed": Range(-1, 2**63 - 1),  # [-]
+    "randomize_seed": Range(-1, 2**63 - 1),  # [-]
     "initial_x": Range(-1.0, 1.0),  # [m] and on the plate (the rig checks)
     "initial_y": Range(-1.0, 1.0),  # [m]
     "touchscreen.rate": Range(1.0, 2000.0),  # [Hz]

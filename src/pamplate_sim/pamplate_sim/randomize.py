@@ -20,6 +20,9 @@ from pamplate_sim.plant import PlantParams
 #: Parameters not randomised: physical constants and the valve's electrical range.
 FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage")
 
+#: The plant.yaml parameters the sampler draws.
+RANDOMISED = tuple(f.name for f in fields(PlantParams) if f.name not in FIXED)
+
 #: Ranges (low, high) of the effects, per axis and plant; docs/model.md says why.
 REALISTIC: dict[str, tuple[float, float]] = {
     "level_offset": (-0.0175, 0.0175),  # [rad] +-1 deg
@@ -48,23 +51,35 @@ class RandomPlants:
     command_jitter: np.ndarray  # (N,) [s]
     sensor_delay: np.ndarray  # (N,) [s]
 
-    def describe(self, i: int, nominal: PlantParams) -> str:
-        """One line naming plant ``i``: its seed and how it differs from ``nominal``."""
+    def describe(self, i: int, nominal: PlantParams, delays: bool = True) -> str:
+        """One line naming plant ``i``: its seed and how it differs from ``nominal`` (and its delays)."""
         p = self.params[i]
-        ratios = " ".join(
-            f"{f.name}={getattr(p, f.name) / getattr(nominal, f.name):.3f}"
-            for f in fields(PlantParams)
-            if f.name not in FIXED
-        )
-        effects = " ".join(
-            f"{name}=({getattr(self.effects, name)[0, i]:.4g}, {getattr(self.effects, name)[1, i]:.4g})"
-            for name in REALISTIC
-        )
-        return (
-            f"randomised plant {i} of seed {self.seed}: parameters x nominal: {ratios}; effects: {effects}; "
-            f"command delay {self.command_delay[i] * 1e3:.1f} ms (+{self.command_jitter[i] * 1e3:.1f} ms jitter), "
-            f"sensor delay {self.sensor_delay[i] * 1e3:.1f} ms"
-        )
+        ratios = " ".join(f"{name}={_ratio(p, nominal, name):.3f}" for name in RANDOMISED)
+        effects = " ".join(f"{name}=({self._pair(name, i)})" for name in self.drawn_effects)
+        line = f"randomised plant {i} of seed {self.seed}: parameters x nominal: {ratios}; effects: {effects}"
+        if delays:
+            line += (
+                f"; command delay {self.command_delay[i] * 1e3:.1f} ms (+{self.command_jitter[i] * 1e3:.1f} ms "
+                f"jitter), sensor delay {self.sensor_delay[i] * 1e3:.1f} ms"
+            )
+        return line
+
+    def differences(self, i: int, nominal: PlantParams) -> dict[str, str]:
+        """What plant ``i`` draws unlike ``nominal``: ``plant.<name>`` -> "value (xratio)" for every
+        randomised parameter, ``effects.<name>`` -> "x, y" for every effect drawn."""
+        p = self.params[i]
+        values = {f"plant.{name}": f"{getattr(p, name):.6g} (x{_ratio(p, nominal, name):.3f})" for name in RANDOMISED}
+        values.update({f"effects.{name}": self._pair(name, i) for name in self.drawn_effects})
+        return values
+
+    def _pair(self, name: str, i: int) -> str:
+        x, y = getattr(self.effects, name)[:, i]
+        return f"{x:.4g}, {y:.4g}"
+
+    @property
+    def drawn_effects(self) -> tuple[str, ...]:
+        """The effects the sampler drew (the others are at their PlantEffects default)."""
+        return tuple(f.name for f in fields(PlantEffects) if np.ndim(getattr(self.effects, f.name)) == 2)
 
 
 def sample_plants(
@@ -105,3 +120,36 @@ def sample_plants(
         command_jitter=rng.uniform(*COMMAND_JITTER, n),
         sensor_delay=rng.uniform(*SENSOR_DELAY, n),
     )
+
+
+def _ratio(p: PlantParams, nominal: PlantParams, name: str) -> float:
+    return getattr(p, name) / getattr(nominal, name)
+
+
+#: Key of the seed in :attr:`SimulatedPlant.values` (the simulator node's parameter).
+SEED_KEY = "randomize_seed"
+#: The simulator's /diagnostics status that names its plant: "<node>: simulated plant".
+PLANT_STATUS = "simulated plant"
+
+
+@dataclass(frozen=True)
+class SimulatedPlant:
+    """The plant the simulator node runs, and how to name it (log line, /diagnostics values)."""
+
+    params: PlantParams
+    effects: PlantEffects | None
+    name: str  # a few words
+    summary: str  # one line, every value drawn
+    values: dict[str, str]  # SEED_KEY, then what differs from the nominal plant (differences)
+
+
+def simulator_plant(nominal: PlantParams, randomize_seed: int) -> SimulatedPlant:
+    """``nominal`` itself for a seed of -1, else the plant drawn with that seed around it (one
+    plant of :func:`sample_plants`; its delays are left to the caller: the node has none)."""
+    if randomize_seed < 0:
+        name = "the plant of plant.* (not randomised)"
+        return SimulatedPlant(nominal, None, name, name, {SEED_KEY: str(randomize_seed)})
+    drawn = sample_plants(nominal, 1, randomize_seed)
+    summary = drawn.describe(0, nominal, delays=False) + " (randomize_seed; no transport delays)"
+    return SimulatedPlant(drawn.params[0], drawn.effects, f"randomised plant of seed {randomize_seed}", summary,
+                          {SEED_KEY: str(randomize_seed), **drawn.differences(0, nominal)})

@@ -20,6 +20,7 @@ from pamplate_runtime.config import check_values, doc, from_mapping
 from pamplate_runtime.stamps import NON_FINITE, Refusal, Refusals, check_command
 
 from pamplate_sim.batch import MAX_STEP, BatchPlant
+from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import STATE_SIZE, PlantParams
 from pamplate_sim.sensors import ImuConfig, ImuModel, ImuReading, TouchReading, TouchscreenConfig, TouchscreenModel
 
@@ -40,6 +41,11 @@ class SimulatorConfig:
     )
     diagnostics_period: float = field(metadata=doc("s", "simulated time between /diagnostics messages"))
     seed: int = field(metadata=doc("-", "noise seed; -1 draws a fresh one", read_only=True))
+    randomize_seed: int = field(
+        metadata=doc("-", "-1: the plant of plant.*; >= 0: a plant drawn with this seed around plant.* "
+                     "(pamplate_sim.randomize: every parameter within +-20 %, the effects at realistic levels), "
+                     "named in the log and in /diagnostics", read_only=True)
+    )
     initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
     initial_y: float = field(metadata=doc("m", "ball y after start-up and sim/reset"))
     paused: bool = field(
@@ -68,8 +74,9 @@ class SimulatorConfig:
         )
         if self.integration_step > MAX_STEP:
             raise ValueError(f"integration_step must be at most {MAX_STEP} s, got {self.integration_step}")
-        if self.seed < -1:
-            raise ValueError(f"seed must be -1 (fresh) or >= 0, got {self.seed}")
+        for name in ("seed", "randomize_seed"):
+            if getattr(self, name) < -1:
+                raise ValueError(f"{name} must be -1 or >= 0, got {getattr(self, name)}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> SimulatorConfig:
@@ -97,6 +104,7 @@ class ImuSample:
     time: float  # [s]
     reading: ImuReading  # (1, 3) arrays
     state: np.ndarray  # (10,) true plant state at that instant
+    at_end_stop: np.ndarray  # (2,) bool: the plate met its end stop (theta_x, theta_y) since the last sample
 
 
 class SimulatedRig:
@@ -109,11 +117,13 @@ class SimulatedRig:
         imu: ImuConfig,
         config: SimulatorConfig,
         rng: np.random.Generator,
+        effects: PlantEffects | None = None,
     ):
         self.config = config
-        self.plant = BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=config.integration_step)
-        self.touchscreen = TouchscreenModel(touch, params, rng)
-        self.imu = ImuModel(imu, params, rng)
+        self.plant = BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=config.integration_step, effects=effects)
+        self.touchscreen = TouchscreenModel(touch, params, rng, nonlinearity=_sensor_effect(effects, "touch"))
+        self.imu = ImuModel(imu, params, rng, gyro_scale=_sensor_effect(effects, "gyro"))
+        self._end_stop_steps_seen = np.zeros(2, dtype=np.int64)
         self._touch_cycle = 0
         self._imu_index = 0
         self._x_state: np.ndarray | None = None  # state at the pending cycle's X instant
@@ -136,17 +146,24 @@ class SimulatedRig:
     def neutral(self) -> np.ndarray:
         return np.full(2, self.plant.params.valve_neutral_voltage)
 
-    def set_params(self, params: PlantParams) -> None:
-        """New physics from now on (the state is kept)."""
-        self.plant.params = params
-        self.touchscreen.params = params
+    @property
+    def effects(self) -> PlantEffects | None:
+        return self.plant.effects
+
+    def set_params(self, params: PlantParams, effects: PlantEffects | None = None) -> None:
+        """New physics from now on (the state is kept); ``effects`` as in the constructor."""
+        self.plant.set_model(params, effects)
+        self.touchscreen = TouchscreenModel(
+            self.touchscreen.config, params, self.touchscreen.rng, nonlinearity=_sensor_effect(effects, "touch")
+        )
         self.imu.params = params
+        self.imu.set_gyro_scale(_sensor_effect(effects, "gyro"))
 
     def set_sensor_configs(self, touch: TouchscreenConfig | None = None, imu: ImuConfig | None = None) -> None:
         if touch is not None:
             self.touchscreen.config = touch
         if imu is not None:
-            self.imu = ImuModel(imu, self.params, self.imu.rng)
+            self.imu = ImuModel(imu, self.params, self.imu.rng, gyro_scale=_sensor_effect(self.effects, "gyro"))
 
     # Time and the valve command ------------------------------------------------------
 
@@ -282,7 +299,10 @@ class SimulatedRig:
         state_dot = self.plant.state_derivative(self.applied_input[None])
         reading = self.imu.sample(self.plant.state, state_dot, 1.0 / self.imu.config.rate)
         self._imu_index += 1
-        return ImuSample(t, reading, self.state)
+        steps = self.plant.end_stop_steps[:, 0].copy()
+        at_end_stop = steps > self._end_stop_steps_seen
+        self._end_stop_steps_seen = steps
+        return ImuSample(t, reading, self.state, at_end_stop)
 
     # The hand of God (services) --------------------------------------------------------
 
@@ -331,6 +351,13 @@ class SimulatedRig:
 
     def _on_plate(self, x: float, y: float) -> bool:
         return abs(x) <= self.params.plate_width / 2 and abs(y) <= self.params.plate_length / 2
+
+
+def _sensor_effect(effects: PlantEffects | None, sensor: str):
+    """The touchscreen's bow or the gyro's scale error of ``effects`` (0 without)."""
+    if effects is None:
+        return 0.0
+    return effects.touch_nonlinearity if sensor == "touch" else effects.gyro_scale
 
 
 def _too_fast(vx: float, vy: float) -> str | None:

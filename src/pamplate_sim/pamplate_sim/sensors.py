@@ -208,12 +208,16 @@ class ImuModel:
         self, config: ImuConfig, params: PlantParams, rng: np.random.Generator, n: int = 1, gyro_scale=0.0
     ):
         self.config, self.params, self.rng, self.n = config, params, rng, n
-        scale = np.ones((n, 3))
-        scale[:, :2] += _per_axis(gyro_scale, n).T
-        self._gyro_gain = scale
+        self.set_gyro_scale(gyro_scale)
         self._gyro_scale = config.gyro_lsb_per_dps * 180.0 / math.pi  # LSB per rad/s
         self._accel_scale = config.accel_lsb_per_g / STANDARD_GRAVITY  # LSB per m/s^2
         self.reset()
+
+    def set_gyro_scale(self, gyro_scale) -> None:
+        """The gyro's x and y read (1 + ``gyro_scale``) times the rate from now on."""
+        scale = np.ones((self.n, 3))
+        scale[:, :2] += _per_axis(gyro_scale, self.n).T
+        self._gyro_gain = scale
 
     def reset(self) -> None:
         """Forget the low-pass state (the next sample starts the filter afresh)."""

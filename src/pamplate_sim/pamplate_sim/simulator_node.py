@@ -33,8 +33,10 @@ from std_msgs.msg import Header
 from pamplate_msgs.msg import PlateState, Touchscreen
 from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
 from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
-from pamplate_sim.plant import STATE_NAMES
+from pamplate_sim.effects import PlantEffects
+from pamplate_sim.plant import STATE_NAMES, PlantParams
 from pamplate_sim.plant_parameters import declare_plant_parameters
+from pamplate_sim.randomize import PLANT_STATUS, simulator_plant
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import ImuConfig, TouchscreenConfig
 
@@ -57,7 +59,7 @@ class SimulatorNode(Node):
         declare_realtime_parameters(self, defaults)
         own = {k: v for k, v in defaults.items() if k not in ("touchscreen", "imu")}
         self.config = declare_dataclass_parameters(self, "", SimulatorConfig, own, self._on_config, SIMULATOR)
-        params = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(p))
+        nominal = declare_plant_parameters(self, on_change=lambda p: self.rig.set_params(*self._take_plant(p)))
         touch = declare_dataclass_parameters(
             self,
             "touchscreen",
@@ -71,7 +73,8 @@ class SimulatorNode(Node):
         )
         refuse_unless(self, VALVE_STEP, check_valve_step)
         seed = None if self.config.seed < 0 else self.config.seed
-        self.rig = SimulatedRig(params, touch, imu, self.config, np.random.default_rng(seed))
+        params, effects = self._take_plant(nominal)
+        self.rig = SimulatedRig(params, touch, imu, self.config, np.random.default_rng(seed), effects)
 
         self.touch_pub = self.create_publisher(topics.TOUCHSCREEN.type, topics.TOUCHSCREEN.name, topics.TOUCHSCREEN.qos)
         self.imu_pub = self.create_publisher(topics.IMU.type, topics.IMU.name, topics.IMU.qos)
@@ -113,6 +116,14 @@ class SimulatorNode(Node):
             + (", publishing /clock" if self.clock_pub else "")
             + (", paused" if self.config.paused else "")
         )
+
+    def _take_plant(self, nominal: PlantParams) -> tuple[PlantParams, PlantEffects | None]:
+        """The plant to simulate around ``nominal`` (randomize_seed), logged and kept for /diagnostics."""
+        plant = simulator_plant(nominal, self.config.randomize_seed)
+        self.get_logger().info(f"simulating {plant.summary}")
+        self._plant_values = [KeyValue(key=k, value=v) for k, v in plant.values.items()]
+        self._plant_name = plant.name
+        return plant.params, plant.effects
 
     # Time ------------------------------------------------------------------------------
 
@@ -248,6 +259,7 @@ class SimulatorNode(Node):
         state.header.frame_id = topics.PLATE_FRAME
         for name, value in zip(STATE_NAMES, sample.state, strict=True):
             setattr(state, name, float(value))
+        state.at_end_stop_x, state.at_end_stop_y = (bool(v) for v in sample.at_end_stop)
         self.state_pub.publish(state)
 
     def _publish_diagnostics(self) -> None:
@@ -290,7 +302,9 @@ class SimulatorNode(Node):
             values["lockstep_stalls"] = str(self.lockstep.stalls)
             values["lockstep_references_late"] = str(self.lockstep.references_late)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status]))
+        plant = DiagnosticStatus(name=f"{self.get_name()}: {PLANT_STATUS}", hardware_id="simulator",
+                                 level=DiagnosticStatus.OK, message=self._plant_name, values=self._plant_values)
+        self.diag_pub.publish(DiagnosticArray(header=Header(stamp=self._stamp(rig.time)), status=[status, plant]))
         self._diag_window = (rig.time, wall, self._touch_count, self._imu_count)
 
     # Inputs ----------------------------------------------------------------------------
