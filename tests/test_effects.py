@@ -87,6 +87,17 @@ def test_end_stops_hold_the_angle_and_are_flagged():
     assert np.abs(plant.state[0, [4, 6]]).max() <= 0.1
     assert plant.state[1, 4] > 0.15  # the plant without a stop kept going
     np.testing.assert_array_equal(plant.touched_end_stop, [True, False])
+    assert (plant.end_stop_steps[:, 0] > 0).all() and (plant.end_stop_steps[:, 1] == 0).all()
+
+
+def test_end_stop_steps_are_counted_per_axis():
+    plant = BatchPlant(PARAMS, np.zeros((1, 10)), effects=PlantEffects(end_stop=0.05, restitution=0.0))
+    plant.advance(np.array([[NEUTRAL + 1.0, NEUTRAL]]), 0.05)  # theta_x only
+    assert plant.end_stop_steps[1, 0] == 0 and plant.touched_end_stop[0] == (plant.end_stop_steps[0, 0] > 0)
+    before = plant.end_stop_steps[0, 0]
+    plant.advance(np.array([[NEUTRAL + 1.0, NEUTRAL]]), 0.2)  # pressed against it: every step counts
+    assert plant.end_stop_steps[0, 0] - before == 200
+    assert plant.state[0, 4] == 0.05
 
 
 def test_gyro_scale_and_touchscreen_bow():

@@ -34,6 +34,9 @@ from pamplate_msgs.msg import ControllerStatus, PlateState, Reference, Touchscre
 T0 = 1_800_000_000 * 10**9
 TAU, E0, RADIUS, PERIOD, LAG = 0.4, (0.08, -0.06), 0.05, 5.0, 0.1
 PLACE_AT, CIRCLE_AT, END = 1.0, 6.0, 12.0
+#: state/true messages (100 Hz) flagged at the theta_x end stop: 0.30 s from 8 s, then 0.05 s from 9 s.
+END_STOP_X = {*range(800, 830), *range(900, 905)}
+PLANT = ("randomised plant of seed 7", {"randomize_seed": "7", "plant.ball_mass": "0.0712 (x1.061)"})
 
 
 def _stamp(t: float) -> Time:
@@ -79,7 +82,9 @@ def synthetic_messages() -> list[tuple[str, object, int]]:
         header = _stamp_header(t)
         x, y = _ball(t)
         rx, ry, rvx, rvy = _reference(t)
-        out.append(("/state/true", PlateState(header=header, x=x, y=y, theta_x=0.01 * math.sin(t)), t))
+        stop = k in END_STOP_X
+        out.append(("/state/true", PlateState(header=header, x=x, y=y, theta_x=0.01 * math.sin(t),
+                                               at_end_stop_x=stop), t))
         out.append(("/state/estimate", PlateState(header=header, x=x + 1e-3, y=y, theta_x=0.01 * math.sin(t)), t))
         out.append(("/reference", Reference(header=header, trajectory="center" if t < CIRCLE_AT else "circle",
                                             x=rx, y=ry, x_dot=rvx, y_dot=rvy), t))
@@ -97,8 +102,10 @@ def synthetic_messages() -> list[tuple[str, object, int]]:
         out.append(("/touchscreen", Touchscreen(header=_stamp_header(t), touching=True, x=x, y=y), t))
     for k in range(int(END) + 1):
         level = DiagnosticStatus.WARN if k == 4 else DiagnosticStatus.OK
+        plant = DiagnosticStatus(name="simulator: simulated plant", message=PLANT[0],
+                                 values=[KeyValue(key=key, value=value) for key, value in PLANT[1].items()])
         out.append(("/diagnostics", DiagnosticArray(header=_stamp_header(k), status=[DiagnosticStatus(
-            level=level, name="simulator", message="command stale" if k == 4 else "ok")]), float(k)))
+            level=level, name="simulator", message="command stale" if k == 4 else "ok"), plant]), float(k)))
     out.append(("/experiment/event", _event(PLACE_AT, "place_ball", "place_ball(x=0.08, y=-0.06)"), PLACE_AT))
     out.append(("/experiment/event", _event(CIRCLE_AT, "set_parameters", "trajectory=circle"), CIRCLE_AT))
     out.sort(key=lambda item: item[2])
@@ -158,6 +165,9 @@ def test_metrics_have_the_closed_form_answers():
     assert m["estimation_rms_error"]["x"] == pytest.approx(1e-3, rel=1e-6)
     assert m["estimation_rms_error"]["y"] == pytest.approx(0.0, abs=1e-12)
     assert [p["kind"] for p in m["phases"]] == ["hold", "hold", "track"]
+    assert m["end_stops"]["x"] == {"contacts": 2, "time_s": pytest.approx(0.35), "first_s": pytest.approx(8.0)}
+    assert m["end_stops"]["y"] == {"contacts": 0, "time_s": 0.0, "first_s": None}
+    assert m["plant"] == {"name": PLANT[0], "values": PLANT[1]}
 
 
 def test_metrics_from_the_bag_equal_the_direct_ones(bag):
@@ -181,6 +191,10 @@ def test_report_writes_figures_and_metrics(bag, tmp_path):
     text = written.markdown.read_text()
     for section in ("## Stabilization", "## Tracking", "## Control effort", "## Rates", "## Faults", "ball_lifted"):
         assert section in text
+    stops = text.split("## End stops")[1].split("## ")[0]
+    assert "**The plate touched its end stops**" in stops and "| theta_x | 2 | 0.350 | 8.00 |" in stops
+    assert "theta_y" not in stops
+    assert "Simulated: randomised plant of seed 7." in text and "| plant.ball_mass | 0.0712 (x1.061) |" in text
 
 
 def test_figure_shows_data_not_an_empty_frame(bag, tmp_path):

@@ -7,7 +7,9 @@ import pytest
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_runtime.params_files import node_key
+from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import load_plant_params
+from pamplate_sim.randomize import RANDOMISED, REALISTIC, sample_plants, simulator_plant
 from pamplate_sim.rig import ImuSample, SimulatedRig, SimulatorConfig, TouchSample
 from pamplate_sim.sensors import load_sensor_configs
 from ros_processes import CONFIG
@@ -125,3 +127,38 @@ def test_bad_simulator_config_is_named(config, name, value, words):
     values[name] = value
     with pytest.raises(ValueError, match=words):
         SimulatorConfig.from_mapping(values)
+
+
+def test_imu_samples_flag_the_end_stop_met_since_the_last_one(params, config):
+    touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
+    rig = SimulatedRig(params, touch, imu, config, np.random.default_rng(0), PlantEffects(end_stop=0.05))
+    samples = []
+    for t in (0.04, 0.08, 0.12):  # within command_timeout of each other: the plate reaches the stop at 45 ms
+        rig.command(np.array([params.valve_neutral_voltage + 1.0, params.valve_neutral_voltage]))
+        samples += [s for s in rig.advance_to(t) if isinstance(s, ImuSample)]
+    flagged = [s for s in samples if s.at_end_stop.any()]
+    assert len(flagged) >= 10 and not any(s.at_end_stop.any() for s in samples if s.time < 0.04)
+    assert all(0.04 < s.state[4] <= 0.05 for s in flagged)  # at the stop, or bounced off it since the last sample
+    assert not any(s.at_end_stop[1] for s in samples)  # theta_y never
+    rig.place_ball(0.0, 0.0, 0.0, 0.0)  # level plate, valves neutral: away from the stop, no flag
+    rig.command(np.full(2, params.valve_neutral_voltage))
+    later = [s for s in rig.advance_to(0.1) if isinstance(s, ImuSample)]
+    assert not any(s.at_end_stop.any() for s in later[1:])
+
+
+def test_a_randomised_plant_runs_its_parameters_and_effects(params, config):
+    plant = simulator_plant(params, 7)
+    assert plant.params == sample_plants(params, 1, 7).params[0] and plant.params != params
+    assert plant.values["randomize_seed"] == "7" and set(plant.values) == {
+        "randomize_seed", *(f"plant.{n}" for n in RANDOMISED), *(f"effects.{n}" for n in REALISTIC)}
+    assert plant.values["plant.ball_mass"].startswith(f"{plant.params.ball_mass:.6g} (x")
+    assert "seed 7" in plant.name and "seed 7" in plant.summary
+    touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
+    rig = SimulatedRig(plant.params, touch, imu, config, np.random.default_rng(0), plant.effects)
+    nominal = SimulatedRig(params, touch, imu, config, np.random.default_rng(0))
+    for r in (rig, nominal):
+        r.advance_to(0.2)
+    # neutral valves: the drawn torque offset and level offset move the plate and the ball
+    assert abs(rig.state[4]) > 1e-4 and nominal.state[4] == 0.0
+    off = simulator_plant(params, -1)
+    assert off.params is params and off.effects is None and off.values == {"randomize_seed": "-1"}

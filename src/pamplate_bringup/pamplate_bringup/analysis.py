@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from pamplate_bringup.experiment_data import ExperimentData
+from pamplate_bringup.experiment_data import END_STOP_FIELDS, STATE_FIELDS, ExperimentData
 
 #: Spread [m] of the reference position below which a phase counts as holding still.
 HOLD_SPREAD = 1e-4
@@ -209,7 +209,23 @@ def estimation_error(data: ExperimentData) -> dict[str, float]:
     inside = (estimate.t >= true.t[0]) & (estimate.t <= true.t[-1])
     return {name: float(np.sqrt(np.mean((estimate[name][inside] - np.interp(estimate.t[inside], true.t,
                                                                                  true[name])) ** 2)))
-            for name in true.columns}
+            for name in STATE_FIELDS}
+
+
+def end_stops(data: ExperimentData) -> dict:
+    """Per axis, how the plate met its end stops (state/true's flags): separate contacts, time
+    (flagged messages times the message period), first contact [s]; {} without state/true."""
+    true = data.series.get("true")
+    if true is None or len(true) < 2:
+        return {}
+    period = float(np.median(np.diff(true.t)))
+    result = {}
+    for axis, name in zip(("x", "y"), END_STOP_FIELDS, strict=True):
+        flagged = true[name] > 0.5
+        starts = flagged & ~np.concatenate([[False], flagged[:-1]])
+        result[axis] = {"contacts": int(starts.sum()), "time_s": float(flagged.sum() * period),
+                        "first_s": float(true.t[flagged][0]) if flagged.any() else None}
+    return result
 
 
 def metrics(data: ExperimentData, options: Options = Options()) -> dict:
@@ -249,6 +265,8 @@ def metrics(data: ExperimentData, options: Options = Options()) -> dict:
         "rates": {topic: rate_statistics(times) for topic, times in sorted(data.receive_times.items())},
         "faults": faults(data),
         "estimation_rms_error": estimation_error(data),
+        "end_stops": end_stops(data),
+        "plant": data.plant,
         "events": [{"t_s": e.t, "kind": e.name, "what": e.message} for e in data.events],
         "phases": phase_list,
     }

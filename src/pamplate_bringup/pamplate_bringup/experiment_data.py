@@ -12,8 +12,11 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
+from pamplate_sim.randomize import PLANT_STATUS
 
 STATE_FIELDS = ("x", "x_dot", "y", "y_dot", "theta_x", "theta_x_dot", "theta_y", "theta_y_dot", "dp_x", "dp_y")
+#: PlateState's end-stop flags (state/true; a bag recorded before they existed reads false).
+END_STOP_FIELDS = ("at_end_stop_x", "at_end_stop_y")
 
 
 def stamp_ns(stamp) -> int:
@@ -57,6 +60,8 @@ class ExperimentData:
     #: ControllerStatus constants as the recorded message type defines them.
     fault_names: dict[int, str] = field(default_factory=dict)
     mode_names: dict[int, str] = field(default_factory=dict)
+    #: The simulator's "simulated plant" status: {"name": ..., "values": {key: value}}; None if not recorded.
+    plant: dict | None = None
 
 
 def _constants(msg_type, prefix: str) -> dict[int, str]:
@@ -64,7 +69,7 @@ def _constants(msg_type, prefix: str) -> dict[int, str]:
 
 
 _COLUMNS = {
-    "true": STATE_FIELDS,
+    "true": STATE_FIELDS + END_STOP_FIELDS,
     "estimate": STATE_FIELDS,
     "touch": ("x", "y", "touching"),
     "imu": ("gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z"),
@@ -101,7 +106,9 @@ def relative_name(topic: str) -> str:
 
 
 def _row(kind: str, msg) -> list[float]:
-    if kind in ("true", "estimate"):
+    if kind == "true":
+        return [getattr(msg, f) for f in STATE_FIELDS] + [float(getattr(msg, f, False)) for f in END_STOP_FIELDS]
+    if kind == "estimate":
         return [getattr(msg, f) for f in STATE_FIELDS]
     if kind == "touch":
         return [msg.x, msg.y, float(msg.touching)]
@@ -125,6 +132,7 @@ class ExperimentBuilder:
         self._diagnostics: list[tuple[int, str, str, int]] = []
         self._status: list[tuple[int, str, str, int]] = []
         self._status_type = None
+        self._plants: list[tuple[int, dict]] = []
 
     def add(self, topic: str, msg, received_ns: int) -> None:
         name = relative_name(topic)
@@ -146,6 +154,9 @@ class ExperimentBuilder:
             for status in msg.status:
                 level = int.from_bytes(status.level, "little") if isinstance(status.level, bytes) else int(status.level)
                 target.append((stamp, status.name, status.message, level))
+                if name != EVENTS and status.name.endswith(PLANT_STATUS):
+                    self._plants.append((stamp, {"name": status.message,
+                                                 "values": {kv.key: kv.value for kv in status.values}}))
 
     def build(self) -> ExperimentData:
         """The arrays, between the launcher's ``start`` (t = 0) and ``stop`` events where
@@ -174,6 +185,10 @@ class ExperimentBuilder:
             return [Note(float(seconds(t)), n, m, lv) for t, n, m, lv in sorted(items, key=lambda i: i[0])
                     if inside(t) and n not in (START_EVENT, STOP_EVENT)]
 
+        # The plant of the run: the first named within it, else the last before it.
+        plants = sorted(self._plants, key=lambda p: p[0])
+        plant = next((p for t, p in plants if inside(t)), None) or next(
+            (p for t, p in reversed(plants) if t < t0), None)
         names = [(max(t, t0), n) for i, (t, n) in enumerate(self._names)
                  if t >= t0 or i + 1 == len(self._names) or self._names[i + 1][0] > t0]
         return ExperimentData(
@@ -183,4 +198,5 @@ class ExperimentBuilder:
             events=notes(self._events), diagnostics=notes(self._diagnostics),
             status_messages=notes(self._status),
             fault_names=_constants(self._status_type, "FAULT_") if self._status_type else {},
-            mode_names=_constants(self._status_type, "MODE_") if self._status_type else {})
+            mode_names=_constants(self._status_type, "MODE_") if self._status_type else {},
+            plant=plant)

@@ -18,6 +18,7 @@ from pamplate_bringup import analysis
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.bag_writer import is_complete, recover
 from pamplate_bringup.figures import plate_size_from, write_figures, write_overlay
+from pamplate_sim.randomize import SEED_KEY
 
 
 class ReportError(Exception):
@@ -42,6 +43,7 @@ def markdown(metrics: dict, bag: Path) -> str:
     lines = [f"# Experiment report: `{bag}`", "",
              f"Ball position from `{metrics['position_source']}`; {metrics['duration_s']:.1f} s recorded.", "",
              "![overview](figures/overview.png)", ""]
+    lines += _plant_lines(metrics.get("plant"))
     s = metrics["settling"]
     if s:
         band = metrics["options"]["settle_band"]
@@ -75,6 +77,7 @@ def markdown(metrics: dict, bag: Path) -> str:
         lines.append(f"| {topic} | {r['count']} | {_fmt(r.get('rate_hz'))} | {_fmt(r.get('period_median_ms'), 1, 2)} "
                      f"| {_fmt(r.get('period_p99_ms'), 1, 2)} | {_fmt(r.get('max_gap_ms'), 1, 1)} |")
     lines.append("")
+    lines += _end_stop_lines(metrics.get("end_stops") or {})
     faults = metrics["faults"]
     lines += ["## Faults", ""]
     if faults["modes"]:
@@ -111,6 +114,32 @@ def markdown(metrics: dict, bag: Path) -> str:
     lines += ["", "Figures: `figures/overview.png` (and `.pdf`), `path`, `position`, `velocity`, `valves`, "
               "`estimate` where recorded.", ""]
     return "\n".join(lines)
+
+
+def _plant_lines(plant: dict | None) -> list[str]:
+    """Which simulated plant ran (the simulator's "simulated plant" status), and what of it was drawn."""
+    if not plant:
+        return []
+    lines = ["## Plant", "", f"Simulated: {plant['name']}.", ""]
+    drawn = {k: v for k, v in plant["values"].items() if k != SEED_KEY}
+    if drawn:
+        lines += ["| drawn (differs from nominal) | value |", "| --- | --- |"]
+        lines += [f"| {k} | {v} |" for k, v in drawn.items()]
+        lines.append("")
+    return lines
+
+
+def _end_stop_lines(stops: dict) -> list[str]:
+    if not stops:
+        return []
+    touched = {axis: e for axis, e in stops.items() if e["contacts"]}
+    if not touched:
+        return ["## End stops", "", "The plate never touched an end stop.", ""]
+    lines = ["## End stops", "", "**The plate touched its end stops**: the results are not those of a free plate.",
+             "", "| axis | contacts | time at the stop [s] | first [s] |", "| --- | --- | --- | --- |"]
+    lines += [f"| theta_{axis} | {e['contacts']} | {e['time_s']:.3f} | {e['first_s']:.2f} |"
+              for axis, e in touched.items()]
+    return [*lines, ""]
 
 
 def write_report(bag: Path, out: Path, options: analysis.Options | None = None) -> Written:
