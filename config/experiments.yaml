@@ -55,6 +55,20 @@ scenarios:
     events:
       - {at: 0.5, place_ball: {x: -0.08, y: 0.05}}
 
+  # Sim-to-real: the demo's placement and circle on a plant that is not the design model, drawn
+  # with seed 7 (the simulator's randomize_seed: every plant.yaml parameter within +-20 %, every
+  # effect of docs/model.md section 9 on). The report names the plant and flags the end stops.
+  # Any scenario runs on one: `launch --scenario NAME --randomize-plant SEED`.
+  random_plant:
+    description: the demo on a randomised plant (seed 7)
+    duration: 20.0
+    parameters:
+      reference: {trajectory: center}
+      simulator: {randomize_seed: 7}
+    events:
+      - {at: 0.5, place_ball: {x: 0.08, y: -0.06}}
+      - {at: 10.0, set_parameters: {node: reference, parameters: {trajectory: circle}}}
+
   # The two control laws on the same placements and circle (controller parameter `law`):
   # `experiments --only law_lqr law_mpc` runs both and compares them (comparisons: below).
   law_lqr: &law_comparison

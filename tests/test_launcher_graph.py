@@ -196,3 +196,18 @@ def test_lockstep_puts_the_simulator_in_step_with_the_controller_and_the_rest_on
     graph.nodes("sim", parameters=default.parameters)  # every node it configures is in the graph
     with pytest.raises(ScenarioError, match="needs the simulator"):
         build_scenario(parser().parse_args(["--lockstep", "--hardware"]), CONFIG)
+
+
+def test_a_scenario_runs_on_a_randomised_plant_by_flag_or_by_its_own_key():
+    scenario = build_scenario(parser().parse_args(["--scenario", "demo", "--randomize-plant", "7"]), CONFIG)
+    assert scenario.parameters["simulator"] == {"randomize_seed": 7}
+    assert scenario.parameters["reference"] == {"trajectory": "center"}  # the demo's own, kept
+    demo = build_scenario(parser().parse_args(["--scenario", "demo"]), CONFIG)
+    assert "simulator" not in demo.parameters  # the demo: the simulator's default plant (randomize_seed -1)
+    shipped = load_scenarios(CONFIG / "experiments.yaml")["random_plant"]
+    assert shipped.parameters["simulator"] == {"randomize_seed": 7}
+    simulator = yaml.safe_load((CONFIG / "simulator.yaml").read_text())[node_key("simulator")]["ros__parameters"]
+    assert simulator["randomize_seed"] == -1
+    for argv in (["--randomize-plant", "3", "--hardware"], ["--randomize-plant", "-1"]):
+        with pytest.raises(ScenarioError, match="--randomize-plant needs the simulator"):
+            build_scenario(parser().parse_args(argv), CONFIG)

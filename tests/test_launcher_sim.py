@@ -206,3 +206,27 @@ def test_the_readme_demo_command(ros_node, tmp_path):
     metrics = yaml.safe_load((run / "report" / "metrics.json").read_text())
     assert metrics["settling"]["settled"] and metrics["settling"]["cause"].startswith("place_ball")
     assert (run / "report" / "figures" / "overview.png").stat().st_size > 10_000
+
+
+def test_a_scenario_on_a_randomised_plant_reports_which_plant_it_was(ros_node, tmp_path):
+    """config/experiments.yaml's random_plant, shortened: the report names the drawn plant."""
+    from pamplate_sim.plant import load_plant_params
+    from pamplate_sim.randomize import simulator_plant
+
+    run, log = tmp_path / "run", tmp_path / "launch.log"
+    duration = 3.0  # [s] simulated
+    launcher = start("pamplate_bringup", "launch", *LOCKSTEP_LAUNCH, "--scenario", "random_plant", "--duration",
+                     str(duration), "--record", str(run), env=isolated_env(ros_node.domain_id), log=log)
+    try:
+        assert wait_for(lambda: launcher.poll() is not None, timeout=lockstep_timeout(duration),
+                        spin=ros_node.spin_for)
+    finally:
+        code = stop(launcher)
+    assert code == 0, log.read_text()[-5000:]
+    metrics = yaml.safe_load((run / "report" / "metrics.json").read_text())
+    expected = simulator_plant(load_plant_params(CONFIG / "plant.yaml"), 7)
+    assert metrics["plant"] == {"name": "randomised plant of seed 7", "values": expected.values}
+    assert set(metrics["end_stops"]) == {"x", "y"}
+    text = (run / "report" / "metrics.md").read_text()
+    assert "Simulated: randomised plant of seed 7." in text and "| effects.end_stop |" in text
+    assert "## End stops" in text

@@ -309,3 +309,33 @@ def test_paused_time_stands_still_until_resumed(tmp_path):
     finally:
         probe.close()
         assert stop(process) == 0, log.read_text()
+
+
+def test_randomize_seed_runs_the_drawn_plant_names_it_and_flags_the_end_stops(tmp_path):
+    from pamplate_sim.plant import load_plant_params
+    from pamplate_sim.randomize import simulator_plant
+    from ros_processes import CONFIG
+
+    expected = simulator_plant(load_plant_params(CONFIG / "plant.yaml"), 7)
+    domain, process, log = start_simulator(tmp_path, "randomize_seed:=7")
+    probe = Probe(domain)
+    try:
+        def named():
+            return [s for _, m in probe.received["diag"] for s in m.status if s.name == "simulator: simulated plant"]
+
+        assert wait_for(named, 30, spin=probe.spin), log.read_text()
+        assert named()[-1].message == "randomised plant of seed 7"
+        assert {kv.key: kv.value for kv in named()[-1].values} == expected.values
+        assert f"simulating {expected.summary}" in log.read_text()
+        probe.clear()
+        probe.command(10.0, 5.0, seconds=0.6)  # full opening on x: the plate swings into its end stop
+        states = [m for _, m in probe.received["state"]]
+        at_stop = [m for m in states if m.at_end_stop_x]
+        assert at_stop, f"no end stop flagged in {len(states)} states"
+        limit = float(expected.effects.end_stop[0, 0])
+        assert max(abs(m.theta_x) for m in states) <= limit
+        assert all(m.theta_x > 0.8 * limit for m in at_stop)
+        assert not any(m.at_end_stop_y for m in states)
+    finally:
+        probe.close()
+        assert stop(process) == 0, log.read_text()

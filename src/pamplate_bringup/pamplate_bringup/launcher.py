@@ -4,6 +4,7 @@
     launch --scenario demo --record          # the README's demo: bag and report in runs/<time>/
     launch --hardware --port /dev/ttyACM0 --reference circle --duration 60 --record
     launch --lockstep --scenario demo --record   # simulated time in lock-step: a busy machine only slows it
+    launch --scenario demo --randomize-plant 7 --record  # on a randomised plant (also: scenario random_plant)
 
 Nodes run as separate processes exactly like ``ros2 run`` (ament index prefix +
 ``lib/<package>/<executable> --ros-args --params-file ...``). If one dies the others
@@ -43,6 +44,7 @@ SETTLE = 1.0             # [s] the graph must look complete this long before t =
 SIMULATOR = "simulator"
 SIM_PAUSED = "paused"    # the simulator's parameter: the launcher starts it paused
 SIM_LOCKSTEP = "lockstep"
+SIM_RANDOMIZE_SEED = "randomize_seed"
 SIM_LOCKSTEP_PERIOD = "lockstep_period"
 CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
 USE_SIM_TIME = "use_sim_time"
@@ -110,6 +112,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="assignments", metavar="NODE:PARAM=VALUE", action="append", default=[],
                    type=_assignment, help="override a node parameter, e.g. reference:circle.radius=0.08 (repeatable)")
     p.add_argument("--duration", type=float, help="[s] stop after this long (from when the graph is up)")
+    p.add_argument("--randomize-plant", type=int, metavar="SEED",
+                   help="simulate a plant drawn with this seed around plant.yaml (the simulator's "
+                        f"{SIM_RANDOMIZE_SEED}: every parameter within +-20 %%, every effect on); the report names it")
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time in lock-step with the controller: the simulator advances one control "
                         "period at a time, once the controller answered it; every node (and --duration, the "
@@ -141,6 +146,10 @@ def build_scenario(args, config_dir: Path) -> Scenario:
     for node, name, value in args.assignments:
         parameters.setdefault(node, {})[name] = value
     mode = args.mode or base.mode
+    if args.randomize_plant is not None:
+        if mode != "sim" or args.randomize_plant < 0:
+            raise ScenarioError("--randomize-plant needs the simulator and a seed >= 0")
+        parameters.setdefault(SIMULATOR, {})[SIM_RANDOMIZE_SEED] = args.randomize_plant
     if args.lockstep:
         if mode != "sim":
             raise ScenarioError("--lockstep needs the simulator (the rig runs in real time)")
