@@ -1,12 +1,12 @@
 """The plant effects beyond the design model (pamplate_sim.effects) and the sampler."""
 
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.effects import PlantEffects, effect_terms, hysteresis_rate, muscle_torque
-from pamplate_sim.plant import PlantParams, load_plant_params
+from pamplate_sim.plant import PlantParams, derivatives_axis_first, load_plant_params
 from pamplate_sim.randomize import FIXED, sample_plants
 from pamplate_sim.sensors import ImuModel, TouchscreenModel, load_sensor_configs
 from ros_processes import CONFIG
@@ -127,3 +127,25 @@ def test_the_sampler_is_seeded_and_within_bounds():
     assert a.effects.level_offset.shape == (2, 20)
     assert sample_plants(PARAMS, 20, seed=4).params != a.params
     assert "seed 3" in a.describe(0, PARAMS)
+
+
+def test_the_valve_target_held_over_a_step_changes_nothing():
+    """BatchPlant computes the valve's target once per held input; RK4 with it computed at
+    every stage (derivatives_axis_first alone) gives the same states, bit for bit."""
+    plants = sample_plants(PARAMS, 5, seed=1)
+    effects = replace(plants.effects, end_stop=np.inf)
+    u = np.full((5, 2), NEUTRAL) + np.linspace(-2.0, 2.0, 10).reshape(5, 2)
+    plant = BatchPlant(plants.params, start(5), dt=1e-3, effects=effects)
+    s = plant._s.copy()
+    p, terms, u_t = plant.params, plant._terms, np.ascontiguousarray(u.T)
+    for _ in range(20):
+        k1 = derivatives_axis_first(s, u_t, p, terms)
+        k2 = derivatives_axis_first(s + 0.5e-3 * k1, u_t, p, terms)
+        k3 = derivatives_axis_first(s + 0.5e-3 * k2, u_t, p, terms)
+        k4 = derivatives_axis_first(s + 1e-3 * k3, u_t, p, terms)
+        k2 += k3
+        k1 += k4
+        k1 += 2.0 * k2
+        s = s + (1e-3 / 6.0) * k1
+    plant.advance(u, 0.02)
+    np.testing.assert_array_equal(plant._s, s)

@@ -14,11 +14,12 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from pamplate_sim.randomize import SEED_KEY
+
 from pamplate_bringup import analysis
 from pamplate_bringup.bag_reader import read_bag
 from pamplate_bringup.bag_writer import is_complete, recover
 from pamplate_bringup.figures import plate_size_from, write_figures, write_overlay
-from pamplate_sim.randomize import SEED_KEY
 
 
 class ReportError(Exception):

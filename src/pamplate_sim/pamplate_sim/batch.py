@@ -28,8 +28,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pamplate_sim.effects import EXTRA_STATES, PlantEffects, effect_terms, end_stops
-from pamplate_sim.plant import STATE_SIZE, PlantParams, ball_on_plate, derivatives_axis_first, stack_params
+from pamplate_sim.effects import EXTRA_STATES, PlantEffects, effect_terms, end_stops, valve_target
+from pamplate_sim.plant import (
+    STATE_SIZE,
+    PlantParams,
+    _constants,
+    ball_on_plate,
+    derivatives_axis_first,
+    stack_params,
+)
 
 #: Largest integration step accepted [s] (see the module docstring).
 MAX_STEP = 5e-3
@@ -123,12 +130,14 @@ class BatchPlant:
         if not (np.isfinite(duration) and duration >= 0):
             raise ValueError(f"duration must be finite and >= 0, got {duration}")
         u_t = self._inputs(u)
+        # the effects' valve target depends on u alone: once per call, not per RK4 stage
+        target = None if self._terms is None else valve_target(u_t, _constants(self.params), self._terms)
         steps = int(np.floor(duration / self.dt + 1e-9))
         remainder = duration - steps * self.dt
         for _ in range(steps):
-            self._step(u_t, self.dt)
+            self._step(u_t, self.dt, target)
         if remainder > 1e-12:
-            self._step(u_t, remainder)
+            self._step(u_t, remainder, target)
 
     def _inputs(self, u: np.ndarray) -> np.ndarray:
         u = np.asarray(u, dtype=float)
@@ -138,12 +147,12 @@ class BatchPlant:
             raise ValueError("u must be finite (the valve voltages of every plant)")
         return np.ascontiguousarray(u.T)
 
-    def _step(self, u_t: np.ndarray, h: float) -> None:
+    def _step(self, u_t: np.ndarray, h: float, target: np.ndarray | None) -> None:
         s, p, e = self._s, self.params, self._terms
-        k1 = derivatives_axis_first(s, u_t, p, e)
-        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p, e)
-        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p, e)
-        k4 = derivatives_axis_first(s + h * k3, u_t, p, e)
+        k1 = derivatives_axis_first(s, u_t, p, e, target)
+        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p, e, target)
+        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p, e, target)
+        k4 = derivatives_axis_first(s + h * k3, u_t, p, e, target)
         k2 += k3
         k1 += k4
         k1 += 2.0 * k2

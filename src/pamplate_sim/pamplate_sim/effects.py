@@ -109,6 +109,7 @@ class EffectTerms:
     max_rate: np.ndarray
     supply_drop: np.ndarray
     hysteretic: bool
+    rate_limited: bool  # some max_rate is finite
 
 
 def effect_terms(effects: PlantEffects, params) -> EffectTerms:
@@ -134,6 +135,7 @@ def effect_terms(effects: PlantEffects, params) -> EffectTerms:
         max_rate=effects.axis("max_pressure_rate"),
         supply_drop=effects.axis("supply_drop"),
         hysteretic=effects.has_hysteresis,
+        rate_limited=bool(np.any(np.isfinite(effects.axis("max_pressure_rate")))),
     )
 
 
@@ -149,13 +151,21 @@ def muscle_torque(ang: np.ndarray, dp: np.ndarray, z: np.ndarray | None, gain, e
     return gain * effective * (1.0 + e.gain_rise * ang * ang) - e.stiffness * ang + e.torque_offset
 
 
-def valve_rate(dp: np.ndarray, u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
-    """d(dp)/dt [Pa/s] of the valve with dead band, asymmetric gain, supply drop and flow limit."""
+def valve_target(u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
+    """[Pa] the pressure difference the valve drives towards under u (2, ...) [V]: dead band,
+    asymmetric gain, supply drop. A function of u alone: computed once while u is held."""
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max) - c.valve_neutral
     opening = np.sign(u) * np.maximum(np.abs(u) - e.dead_band, 0.0)
     span = np.maximum(c.valve_max - c.valve_neutral, c.valve_neutral - c.valve_min)
     gain = c.valve_gain * (1.0 + e.gain_asymmetry * np.sign(opening)) * (1.0 - e.supply_drop * np.abs(u) / span)
-    rate = np.clip((gain * opening - dp) / c.valve_time_constant, -e.max_rate, e.max_rate)
+    return gain * opening
+
+
+def valve_rate(dp: np.ndarray, target: np.ndarray, c, e: EffectTerms) -> np.ndarray:
+    """d(dp)/dt [Pa/s] of the valve towards ``target`` (:func:`valve_target`), flow-limited."""
+    rate = (target - dp) / c.valve_time_constant
+    if e.rate_limited:  # minimum/maximum: np.clip's result at a fraction of its overhead
+        rate = np.minimum(np.maximum(rate, -e.max_rate), e.max_rate)
     held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
     return np.where(held, 0.0, rate)
 

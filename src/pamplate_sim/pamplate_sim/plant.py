@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pamplate_sim.effects import hysteresis_rate, muscle_torque, valve_rate
+from pamplate_sim.effects import hysteresis_rate, muscle_torque, valve_rate, valve_target
 
 #: State vector order (the paper's Eq. 23).
 STATE_NAMES = (
@@ -283,7 +283,7 @@ def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
     return np.moveaxis(_pressure_rate(*_axis_first(dp, u), _constants(p)), 0, -1)
 
 
-def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects=None) -> np.ndarray:
+def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects=None, target=None) -> np.ndarray:
     """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...), the
     same trailing shape (:func:`derivatives` broadcasts them).
 
@@ -292,6 +292,8 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects
     ``s`` C-contiguous every operand is contiguous, which is what makes N plants fast.
     ``effects`` (:class:`pamplate_sim.effects.EffectTerms`, batch layout (.., N)) adds
     the effects beyond the design model; with hysteresis ``s[10:12]`` are its states.
+    ``target``: their valve's :func:`pamplate_sim.effects.valve_target` of ``u``, when the
+    caller holds ``u`` over many calls (the batch simulator's RK4 stages); else computed here.
     """
     c = _constants(p)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
@@ -318,7 +320,7 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects
     if effects is None:
         out[8:10] = _pressure_rate(dp, u, c)
     else:
-        out[8:10] = valve_rate(dp, u, c, effects)
+        out[8:10] = valve_rate(dp, valve_target(u, c, effects) if target is None else target, c, effects)
         if effects.hysteretic:
             out[10:12] = hysteresis_rate(s[10:12], out[8:10], effects)
     return out

@@ -31,9 +31,9 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
+from pamplate_sim.effects import PlantEffects
 from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
 from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
-from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import STATE_NAMES, PlantParams
 from pamplate_sim.plant_parameters import declare_plant_parameters
 from pamplate_sim.randomize import PLANT_STATUS, simulator_plant
