@@ -328,13 +328,24 @@ def test_randomize_seed_runs_the_drawn_plant_names_it_and_flags_the_end_stops(tm
         assert {kv.key: kv.value for kv in named()[-1].values} == expected.values
         assert f"simulating {expected.summary}" in log.read_text()
         probe.clear()
-        probe.command(10.0, 5.0, seconds=0.6)  # full opening on x: the plate swings into its end stop
+
+        def at_stop():
+            return [m for _, m in probe.received["state"] if m.at_end_stop_x]
+
+        def pressing(seconds):
+            """Full opening on x, held (however slowly a busy machine delivers it): the plate swings into
+            its end stop. A ball that rolled off first (the drawn level offset) freezes the plant: put back."""
+            if probe.received["touch"] and not probe.latest("touch").touching:
+                assert probe.call("sim/reset").success
+            probe.command(10.0, 5.0, seconds=seconds)
+
+        assert probe.call("sim/reset").success
+        assert wait_for(lambda: len(at_stop()) >= 3, 60, interval=0.2, spin=pressing), \
+            f"no end stop flagged in {len(probe.received['state'])} states"
         states = [m for _, m in probe.received["state"]]
-        at_stop = [m for m in states if m.at_end_stop_x]
-        assert at_stop, f"no end stop flagged in {len(states)} states"
         limit = float(expected.effects.end_stop[0, 0])
         assert max(abs(m.theta_x) for m in states) <= limit
-        assert all(m.theta_x > 0.8 * limit for m in at_stop)
+        assert all(m.theta_x > 0.8 * limit for m in at_stop())
         assert not any(m.at_end_stop_y for m in states)
     finally:
         probe.close()
