@@ -95,8 +95,9 @@ def batch_table() -> None:
     rng = np.random.default_rng(0)
     duration = 2.0
     print("\n### Batch API: closed loop (LQR at 200 Hz, RK4 1 ms), 2 simulated s\n")
-    print("| model | N | wall s | plant-seconds per wall-second | target |")
-    print("| --- | ---: | ---: | ---: | --- |")
+    print("| model | N | wall s | plant-seconds per wall-second | cost x design model | target |")
+    print("| --- | ---: | ---: | ---: | ---: | --- |")
+    design_seconds = {}
     for n, rich in ((1, False), (100, False), (1000, False), (1000, True)):
         x0 = np.zeros((n, STATE_SIZE))
         x0[:, [0, 2]] = rng.uniform(-0.1, 0.1, (n, 2))
@@ -107,7 +108,10 @@ def batch_table() -> None:
         rate = n * duration / seconds
         target = f">= {TARGET_N1000:g}: {'met' if rate >= TARGET_N1000 else 'MISSED'}" if n == 1000 else ""
         model = "randomised, all effects" if rich else "design model"
-        print(f"| {model} | {n} | {seconds:.2f} | {rate:,.0f} | {target} |")
+        if not rich:
+            design_seconds[n] = seconds
+        print(f"| {model} | {n} | {seconds:.2f} | {rate:,.0f} | {seconds / design_seconds[n]:.2f} | {target} |")
+    print(f"\n(load average {os.getloadavg()[0]:.2f} at the end of the table)")
 
 
 def node_table(seconds: float) -> None:
