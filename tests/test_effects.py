@@ -149,3 +149,11 @@ def test_the_valve_target_held_over_a_step_changes_nothing():
         s = s + (1e-3 / 6.0) * k1
     plant.advance(u, 0.02)
     np.testing.assert_array_equal(plant._s, s)
+
+
+def test_new_effects_that_add_the_hysteresis_states_are_refused():
+    plant = BatchPlant(PARAMS, start(2), effects=PlantEffects(dead_band=0.05))
+    plant.set_model(PARAMS, PlantEffects(dead_band=0.1))  # the same rows: taken
+    assert plant.effects.dead_band == 0.1
+    with pytest.raises(ValueError, match="hysteresis states"):
+        plant.set_model(PARAMS, PlantEffects(hysteresis=1e4))

@@ -162,3 +162,8 @@ def test_a_randomised_plant_runs_its_parameters_and_effects(params, config):
     assert abs(rig.state[4]) > 1e-4 and nominal.state[4] == 0.0
     off = simulator_plant(params, -1)
     assert off.params is params and off.effects is None and off.values == {"randomize_seed": "-1"}
+
+
+def test_randomize_seed_below_minus_one_is_refused(config):
+    with pytest.raises(ValueError, match="randomize_seed must be -1 or >= 0"):
+        replace(config, randomize_seed=-2)
