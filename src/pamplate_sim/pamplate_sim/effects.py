@@ -22,7 +22,7 @@ Plant (in the equations of motion):
   ``supply_drop`` [-] (the gain lost at full opening, the supply sagging under flow).
 * ``end_stop`` [rad]: the plate's mechanical limit; at it the angle saturates and the
   rate reverses with ``restitution`` [-] (an impact); :class:`pamplate_sim.batch.BatchPlant`
-  flags every plant that touched it.
+  counts, per axis and plant, the steps that ended at it (``end_stop_steps``).
 
 Sensors (applied by the closed loop's sensor path): ``gyro_scale`` [-] (gyro reads
 (1 + s) times the rate), ``touch_nonlinearity`` [-] (a cubic bow of the touchscreen:
@@ -109,6 +109,7 @@ class EffectTerms:
     max_rate: np.ndarray
     supply_drop: np.ndarray
     hysteretic: bool
+    rate_limited: bool  # some max_rate is finite
 
 
 def effect_terms(effects: PlantEffects, params) -> EffectTerms:
@@ -134,6 +135,7 @@ def effect_terms(effects: PlantEffects, params) -> EffectTerms:
         max_rate=effects.axis("max_pressure_rate"),
         supply_drop=effects.axis("supply_drop"),
         hysteretic=effects.has_hysteresis,
+        rate_limited=bool(np.any(np.isfinite(effects.axis("max_pressure_rate")))),
     )
 
 
@@ -149,13 +151,21 @@ def muscle_torque(ang: np.ndarray, dp: np.ndarray, z: np.ndarray | None, gain, e
     return gain * effective * (1.0 + e.gain_rise * ang * ang) - e.stiffness * ang + e.torque_offset
 
 
-def valve_rate(dp: np.ndarray, u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
-    """d(dp)/dt [Pa/s] of the valve with dead band, asymmetric gain, supply drop and flow limit."""
+def valve_target(u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
+    """[Pa] the pressure difference the valve drives towards under u (2, ...) [V]: dead band,
+    asymmetric gain, supply drop. A function of u alone: computed once while u is held."""
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max) - c.valve_neutral
     opening = np.sign(u) * np.maximum(np.abs(u) - e.dead_band, 0.0)
     span = np.maximum(c.valve_max - c.valve_neutral, c.valve_neutral - c.valve_min)
     gain = c.valve_gain * (1.0 + e.gain_asymmetry * np.sign(opening)) * (1.0 - e.supply_drop * np.abs(u) / span)
-    rate = np.clip((gain * opening - dp) / c.valve_time_constant, -e.max_rate, e.max_rate)
+    return gain * opening
+
+
+def valve_rate(dp: np.ndarray, target: np.ndarray, c, e: EffectTerms) -> np.ndarray:
+    """d(dp)/dt [Pa/s] of the valve towards ``target`` (:func:`valve_target`), flow-limited."""
+    rate = (target - dp) / c.valve_time_constant
+    if e.rate_limited:  # minimum/maximum: np.clip's result at a fraction of its overhead
+        rate = np.minimum(np.maximum(rate, -e.max_rate), e.max_rate)
     held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
     return np.where(held, 0.0, rate)
 
@@ -167,14 +177,15 @@ def hysteresis_rate(z: np.ndarray, dp_rate: np.ndarray, e: EffectTerms) -> np.nd
     return dp_rate / e.hysteresis_width * np.where(toward, 1.0 - np.abs(z), 1.0)
 
 
-def end_stops(s: np.ndarray, limit: np.ndarray, restitution: np.ndarray) -> np.ndarray:
-    """Apply the end stops in place to the axis-first state ``s``; plants at one (N,) bool."""
+def end_stops(s: np.ndarray, limit: np.ndarray, restitution: np.ndarray) -> np.ndarray | None:
+    """Apply the end stops in place to the axis-first state ``s``; the axes at one (2, N)
+    bool, None when no plant is at one."""
     ang, rate = s[4:8:2], s[5:8:2]
     over = np.abs(ang) > limit
     if not over.any():
-        return np.zeros(s.shape[1], dtype=bool)
+        return None
     side = np.sign(ang)
     s[4:8:2] = np.where(over, side * limit, ang)
     outward = over & (rate * side > 0)
     s[5:8:2] = np.where(outward, -restitution * rate, rate)
-    return over.any(axis=0)
+    return over
