@@ -209,11 +209,15 @@ def test_ball_off_the_plate_is_no_touch_and_an_error(sim):
 def test_non_finite_command_is_ignored_with_a_warning(sim):
     probe, _, log = sim
     assert probe.call("sim/reset").success
-    probe.command(float("nan"), 5.0, seconds=0.1)
     probe.clear()
-    assert wait_for(lambda: probe.received["diag"], 3.0, spin=probe.spin)
-    values = {kv.key: kv.value for kv in probe.latest("diag").status[0].values}
-    assert int(values["commands_rejected_non_finite"]) >= 10
+
+    def rejected() -> int:  # NaN commands go on until ten refusals are counted: how many
+        probe.command(float("nan"), 5.0, seconds=0.05)  # fit in a wall-clock window is load
+        diags = probe.received["diag"]
+        values = {kv.key: kv.value for kv in diags[-1][1].status[0].values} if diags else {}
+        return int(values.get("commands_rejected_non_finite", 0))
+
+    assert wait_for(lambda: rejected() >= 10, 60.0)
     assert probe.latest("state").dp_x == 0.0
     assert "is not finite" in log.read_text()  # the refusal reason of pamplate_runtime.stamps.check_command
 
