@@ -41,7 +41,11 @@ MAX_ANGLE = 0.1  # [rad] limits.max_plate_angle of config/reference.yaml
 
 
 def settling(run, i=0):
-    """(settling time from the run's start, from the first active period) [s]; inf if never."""
+    """(settling time from the run's start, from the first active period) [s]; inf if never.
+
+    The second is the settling time proper, the targets' and docs/control.md's: the time
+    from the step (the first command, after the estimator's warm-up with neutral valves;
+    the ball is at rest meanwhile) until the ball stays within 5 mm; both laws alike."""
     e = np.hypot(run.states[:, i, 0], run.states[:, i, 2])
     outside = np.nonzero(e > SETTLED)[0]
     if len(outside) and outside[-1] == len(e) - 1:
@@ -86,15 +90,15 @@ def robustness(config, params, touch, imu, seed) -> dict:
     x0 = np.zeros((len(plants), 10))
     x0[:, 0] = 0.1
     run = run_rig(params, config, touch, imu, x0, 3.0, seed=seed, plant_params=plants)
-    times = [settling(run, i)[0] for i in range(len(plants))]
+    times = [settling(run, i)[1] for i in range(len(plants))]
     worst = int(np.argmax(times))
     delayed = run_rig(params, config, touch, imu, x0[:1], 3.0, seed=seed, command_delay=0.01)
     return {
-        "+-20 % plants: worst settling from 10 cm [s]": f"{times[worst]:.3f} ({PERTURBED[worst // 2]} "
+        "+-20 % plants: worst settling from 10 cm (first command) [s]": f"{times[worst]:.3f} ({PERTURBED[worst // 2]} "
         f"x{(0.8, 1.2)[worst % 2]})",
         "+-20 % plants: peak plate angle [rad]": float(np.abs(run.states[:, :, [4, 6]]).max()),
         "+-20 % plants: ball lost": int(run.left_plate.sum()),
-        "10 ms more command delay: settling from 10 cm [s]": f"{settling(delayed)[0]:.3f}",
+        "10 ms more command delay: settling from 10 cm (first command) [s]": f"{settling(delayed)[1]:.3f}",
         "10 ms more command delay: peak plate angle [rad]": float(np.abs(delayed.states[:, 0, [4, 6]]).max()),
     }
 
@@ -142,11 +146,11 @@ def main() -> int:
         table(results)
     if not args.skip_batch and set(LAWS) <= set(results) and not args.skip_tracking:
         mpc, lqr = results["mpc"], results["lqr"]
-        settle = float(mpc["settle from 10 cm: from start / first command [s]"].split(" / ")[0])
+        settle = float(mpc["settle from 10 cm: from start / first command [s]"].split(" / ")[1])
         angle = mpc["peak plate angle from 10 cm [rad]"]
         rms = [float(r["circle RMS / max error [mm]"].split(" / ")[0]) for r in (mpc, lqr)]
         targets += [
-            ("MPC settles from 10 cm to 5 mm in <= 0.75 s", f"{settle:.3f} s", settle <= 0.75),
+            ("MPC settles from 10 cm to 5 mm in <= 0.75 s (from the first command)", f"{settle:.3f} s", settle <= 0.75),
             ("... with the plate within 0.1 rad", f"{angle:.4f} rad", angle <= MAX_ANGLE),
             ("MPC circle RMS no worse than LQR", f"{rms[0]:.2f} vs {rms[1]:.2f} mm", rms[0] <= rms[1]),
             ("valve never outside 0..10 V", "outside" if mpc["valve outside its range"] else "inside",

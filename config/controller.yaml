@@ -75,8 +75,10 @@
       max_angle: 0.095           # [rad] plate angle (soft); 5 % under the 0.1 rad of reference.yaml for the model error
       edge_margin: 0.03          # [m] ball centre to plate edge (soft)
       slew_rate: 0.0             # [V/s] valve voltage change (hard); 0 = no limit
-      slack_weight: 100.0        # [-] cost per unit of soft-limit violation (scaled units; 1e3 took twice the iterations)
-      tolerance: 1.0e-3          # [-] OSQP eps_abs and eps_rel
+      tail: 60                   # [periods] plate angle checked 0.3 s past the horizon under the terminal LQR (soft); 0 = not
+      tail_stride: 20            # [periods] between the tail's checks (3 checks)
+      slack_weight: 200.0        # [-] cost per unit of soft-limit violation (scaled units; 100 let the plate reach 0.101 rad from 15 cm)
+      tolerance: 2.0e-3          # [-] OSQP eps_abs and eps_rel
       time_budget: 0.002         # [s] past this the period's command is the LQR's
       bryson:
         position: 0.01           # [m]

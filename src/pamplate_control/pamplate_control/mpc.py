@@ -44,8 +44,10 @@ from pamplate_control.lqr import LqrDesign
 ANGLE_STATES = (AXIS_X[2], AXIS_Y[2])
 POSITION_STATES = (AXIS_X[0], AXIS_Y[0])
 #: OSQP step size, fixed so the KKT matrix is factorised once per design (an adaptive one
-#: refactorises); from 10 cm on the linear model 0.3 needed at most 60 iterations, 0.03 595.
-RHO = 0.3
+#: refactorises). From 5, 10 and 15 cm on the linear model (horizon 30, no tail) the
+#: iterations' median / p99 were 15 / 175 with 0.3, 20 / 115 with 0.5, 20 / 65 with 1.0,
+#: 25 / 55 with 1.5 and 35 / 60 with 2.0; 0.1 needed up to 745.
+RHO = 1.0
 #: [s] OSQP's time limit until the first solve (which is charged the factorisation) is done.
 SETUP_TIME_LIMIT = 1.0
 #: Iterations between OSQP's termination checks (default 25: a solve took 25 at least).
@@ -60,16 +62,21 @@ class MpcLimits:
     max_angle: float = documented("rad", "plate angle limit (soft: a slack keeps the QP feasible)")
     edge_margin: float = documented("m", "ball centre to plate edge, at least (soft)")
     slew_rate: float = documented("V/s", "largest valve voltage change per second (hard); 0: no limit")
+    tail: float = documented(
+        "periods", "plate angle limit checked this far past the horizon under the terminal LQR (soft); 0: not"
+    )
+    tail_stride: float = documented("periods", "the tail's checks this many periods apart")
     slack_weight: float = documented("-", "penalty per unit of violation of a soft limit (linear and squared)")
     tolerance: float = documented("-", "OSQP absolute and relative tolerance (the QP is scaled by the weights)")
     time_budget: float = documented("s", "longest solve; past it the LQR command is used for that period")
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if not math.isfinite(value) or value < 0 or (value == 0 and name != "slew_rate"):
+            if not math.isfinite(value) or value < 0 or (value == 0 and name not in ("slew_rate", "tail")):
                 raise ValueError(f"mpc.{name} must be a positive number, got {value}")
-        if self.horizon != int(self.horizon):
-            raise ValueError(f"mpc.horizon must be a whole number of periods, got {self.horizon}")
+        for name in ("horizon", "tail", "tail_stride"):
+            if getattr(self, name) != int(getattr(self, name)):
+                raise ValueError(f"mpc.{name} must be a whole number of periods, got {getattr(self, name)}")
 
 
 def _blocks(offset: int, count: int, size: int) -> np.ndarray:
@@ -118,8 +125,15 @@ class MpcLaw:
         soft = [(ANGLE_STATES, limits.max_angle), (POSITION_STATES, half)]
         self._soft_states = [state for states, _ in soft for state in states]
         per_step = len(self._soft_states)
+        # The tail: the plate angle of the terminal LQR's own prediction from e_N, every
+        # tail_stride periods up to mpc.tail past the horizon, one slack per axis for it all.
+        tail_steps = np.arange(limits.tail_stride, limits.tail + 1, limits.tail_stride, dtype=int)
+        angle = np.zeros((len(ANGLE_STATES), n))
+        angle[np.arange(len(ANGLE_STATES)), ANGLE_STATES] = 1.0
+        tail = np.vstack([angle @ np.linalg.matrix_power(closed, j) for j in tail_steps]) if len(tail_steps) else None
+        nt = len(ANGLE_STATES) if tail is not None else 0
         ns = horizon * per_step
-        size = nx + nu + ns
+        size = nx + nu + ns + nt
         self._e_slice, self._v_slice = slice(0, nx), slice(nx, nx + nu)
 
         # Cost of (e, v): e'(Q + K'RK)e - 2 e'K'R v + v'R v per stage, e_N' P e_N at the end.
@@ -127,7 +141,7 @@ class MpcLaw:
         errors = sp.block_diag([sp.kron(sp.eye(horizon), qs + gain_t_r @ self._gain), ps])
         cross = sp.vstack([sp.kron(sp.eye(horizon), -gain_t_r), sp.csr_matrix((n, nu))])
         corrections = sp.kron(sp.eye(horizon), rs)
-        slacks = limits.slack_weight * sp.eye(ns)
+        slacks = limits.slack_weight * sp.eye(ns + nt)
         cost = sp.bmat([[errors, cross, None], [cross.T, corrections, None], [None, None, slacks]])
         cost = sp.triu(cost, format="csc")  # OSQP takes the upper triangle
         self._q = np.zeros(size)
@@ -140,40 +154,49 @@ class MpcLaw:
 
         first_n = sp.hstack([sp.eye(horizon), sp.csr_matrix((horizon, 1))])  # e_0..e_{N-1} of e_0..e_N
         inputs = padded(sp.kron(first_n, -self._gain), sp.kron(sp.eye(horizon), sp.eye(m)))  # u_k - f_k
-        blocks = [  # the model: -e_0 = -(x_hat - r_0); Acl e_k + Bd v_k - e_{k+1} = -d_k
-            (padded(sp.kron(sp.eye(horizon + 1), -sp.eye(n)) + sp.kron(sp.eye(horizon + 1, k=-1), closed),
-                    sp.kron(sp.vstack([sp.csr_matrix((1, horizon)), sp.eye(horizon)]), bd)), horizon + 1),
-            (inputs, horizon),  # valve range
-        ]
+        blocks = {  # the model: -e_0 = -(x_hat - r_0); Acl e_k + Bd v_k - e_{k+1} = -d_k
+            "model": (padded(sp.kron(sp.eye(horizon + 1), -sp.eye(n)) + sp.kron(sp.eye(horizon + 1, k=-1), closed),
+                             sp.kron(sp.vstack([sp.csr_matrix((1, horizon)), sp.eye(horizon)]), bd)), horizon + 1),
+            "valve": (inputs, horizon),
+        }
         self._slew_step = limits.slew_rate * design.period / self._su
-        self._soft_block = 3 if limits.slew_rate > 0 else 2  # index of the soft limits' first block
         if limits.slew_rate > 0:  # u_0 - u_applied, u_k - u_{k-1}
-            blocks.append((sp.kron(sp.eye(horizon) - sp.eye(horizon, k=-1), sp.eye(m)) @ inputs, horizon))
+            blocks["slew"] = (sp.kron(sp.eye(horizon) - sp.eye(horizon, k=-1), sp.eye(m)) @ inputs, horizon)
         pick = sp.csr_matrix((np.ones(per_step), (np.arange(per_step), self._soft_states)), shape=(per_step, n))
         value = sp.hstack([sp.csr_matrix((ns, n)), sp.kron(sp.eye(horizon), pick)])  # on e_1..e_N
         slack = sp.hstack([sp.csr_matrix((ns, nu)), sp.eye(ns)])
-        blocks += [(padded(value, -slack), horizon), (padded(value, slack), horizon)]  # soft limits
-        blocks.append((padded(sp.csr_matrix((ns, nx + nu)), sp.eye(ns)), horizon))  # slacks >= 0
-        constraints = sp.vstack([a for a, _ in blocks], format="csc")
-        self._rows = np.cumsum([0] + [a.shape[0] for a, _ in blocks])
+        blocks["soft_upper"], blocks["soft_lower"] = (padded(value, -slack), horizon), (padded(value, slack), horizon)
+        if tail is not None:  # on e_N, and the tail's slacks
+            on_last = sp.hstack([sp.csr_matrix((len(tail), nx - n)), tail, sp.csr_matrix((len(tail), nu + ns))])
+            per_axis = sp.kron(np.ones((len(tail_steps), 1)), sp.eye(nt))
+            blocks["tail_upper"], blocks["tail_lower"] = (padded(on_last, -per_axis), 1), (padded(on_last, per_axis), 1)
+        blocks["slack_sign"] = (padded(sp.csr_matrix((ns, nx + nu)), sp.eye(ns)), horizon)
+        if tail is not None:
+            blocks["tail_sign"] = (padded(sp.csr_matrix((nt, nx + nu + ns)), sp.eye(nt)), 1)
+        constraints = sp.vstack([a for a, _ in blocks.values()], format="csc")
+        ends = np.cumsum([a.shape[0] for a, _ in blocks.values()])
+        self._rows = {name: slice(end - a.shape[0], end) for (name, (a, _)), end in zip(blocks.items(), ends)}
         self._bound = np.concatenate([np.broadcast_to(b, len(states)) for states, b in soft]) / self._sx[
             self._soft_states
         ]
+        self._tail_bound = np.tile(limits.max_angle / self._sx[list(ANGLE_STATES)], len(tail_steps))
         self._u_low = (params.valve_min_voltage - params.valve_neutral_voltage) / self._su
         self._u_high = (params.valve_max_voltage - params.valve_neutral_voltage) / self._su
         self._lower = np.zeros(constraints.shape[0])
         self._upper = np.zeros(constraints.shape[0])
-        self._lower[self._rows[-2] :], self._upper[self._rows[-2] :] = 0.0, np.inf
-        soft_rows = self._rows[self._soft_block :]
-        self._lower[soft_rows[0] : soft_rows[1]] = -np.inf
-        self._upper[soft_rows[1] : soft_rows[2]] = np.inf
+        signs = slice(self._rows["slack_sign"].start, constraints.shape[0])
+        self._lower[signs], self._upper[signs] = 0.0, np.inf
+        for name in ("soft", "tail") if tail is not None else ("soft",):
+            self._lower[self._rows[f"{name}_upper"]] = -np.inf
+            self._upper[self._rows[f"{name}_lower"]] = np.inf
         # Every constraint but the model and the slacks' signs: what ``constraint_active`` reports.
-        self._active_rows = slice(self._rows[1], self._rows[-2])
+        self._active_rows = slice(self._rows["valve"].start, signs.start)
         self._shift_y = np.concatenate(
-            [_blocks(self._rows[i], steps, a.shape[0] // steps) for i, (a, steps) in enumerate(blocks)]
+            [_blocks(self._rows[name].start, steps, a.shape[0] // steps) for name, (a, steps) in blocks.items()]
         )
         self._shift_x = np.concatenate(
-            [_blocks(0, horizon + 1, n), _blocks(nx, horizon, m), _blocks(nx + nu, horizon, per_step)]
+            [_blocks(0, horizon + 1, n), _blocks(nx, horizon, m), _blocks(nx + nu, horizon, per_step),
+             np.arange(nx + nu + ns, size)]
         )
         self._offsets = np.arange(horizon + 1) * design.period
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
@@ -223,23 +246,27 @@ class MpcLaw:
         n, rows = self._n, self._rows
         lower, upper = self._lower, self._upper
         mismatch = x_ref[:-1] @ self._ad.T + u_ff @ self._bd.T - x_ref[1:]  # d_k
-        lower[:n] = upper[:n] = -e0
-        lower[n : rows[1]] = upper[n : rows[1]] = -mismatch.ravel()
-        lower[rows[1] : rows[2]] = (self._u_low - u_ff).ravel()
-        upper[rows[1] : rows[2]] = (self._u_high - u_ff).ravel()
-        block = self._soft_block
-        if block == 3:  # with a slew limit: u_k - u_{k-1}, u_{-1} the command applied
+        model = rows["model"]
+        lower[model.start : model.start + n] = upper[model.start : model.start + n] = -e0
+        lower[model.start + n : model.stop] = upper[model.start + n : model.stop] = -mismatch.ravel()
+        lower[rows["valve"]] = (self._u_low - u_ff).ravel()
+        upper[rows["valve"]] = (self._u_high - u_ff).ravel()
+        if "slew" in rows:  # u_k - u_{k-1}, u_{-1} the command applied
             change = np.diff(u_ff, axis=0, prepend=(law_input.applied / self._su)[None, :])
-            lower[rows[2] : rows[3]] = (-self._slew_step - change).ravel()
-            upper[rows[2] : rows[3]] = (self._slew_step - change).ravel()
+            lower[rows["slew"]] = (-self._slew_step - change).ravel()
+            upper[rows["slew"]] = (self._slew_step - change).ravel()
         reference = x_ref[1:, self._soft_states]
-        upper[rows[block] : rows[block + 1]] = (self._bound - reference).ravel()
-        lower[rows[block + 1] : rows[block + 2]] = (-self._bound - reference).ravel()
+        upper[rows["soft_upper"]] = (self._bound - reference).ravel()
+        lower[rows["soft_lower"]] = (-self._bound - reference).ravel()
+        if "tail_upper" in rows:  # around the reference's last angle (it is not known beyond)
+            last = np.tile(x_ref[-1, list(ANGLE_STATES)], len(self._tail_bound) // len(ANGLE_STATES))
+            upper[rows["tail_upper"]] = self._tail_bound - last
+            lower[rows["tail_lower"]] = -self._tail_bound - last
 
     def _hard_range(self, applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """[V off neutral] the valve range, within the slew limit of the command applied."""
         low, high = self._u_low * self._su, self._u_high * self._su
-        if self._soft_block == 3:
+        if "slew" in self._rows:
             step = self._slew_step * self._su
             low, high = np.maximum(low, applied - step), np.minimum(high, applied + step)
         return low, high

@@ -59,6 +59,8 @@ CONTROLLER = {
     "mpc.max_angle": Range(1e-3, 0.5),  # [rad]
     "mpc.edge_margin": Range(0.0, 0.5),  # [m] and below half the plate
     "mpc.slew_rate": Range(0.0, 1e5),  # [V/s] 0: no limit
+    "mpc.tail": Range(0.0, 2000.0),  # [periods] (a whole number; 10 s at 200 Hz) 0: none
+    "mpc.tail_stride": Range(1.0, 400.0),  # [periods] (a whole number)
     "mpc.slack_weight": Range(1e-3, 1e9),  # [-]
     "mpc.tolerance": Range(1e-9, 1.0),  # [-]
     "mpc.time_budget": Range(1e-5, 1.0),  # [s]
