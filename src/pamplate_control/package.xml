@@ -22,9 +22,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-control-pip</exec_depend>
   <!-- OSQP (law: mpc). rosdistro's rosdep/python.yaml has no osqp key yet (neither
-       python3-osqp nor python3-osqp-pip); this is the -pip key its convention gives
-       (pip package osqp, pinned in requirements.txt). Until it is added upstream:
-       rosdep install ... --skip-keys python3-osqp-pip && pip install osqp -->
+       python3-osqp nor python3-osqp-pip); this is the key its convention gives for the
+       pip package osqp (pinned in requirements.txt). Until it is added there, skip the
+       key in rosdep install and pip install osqp. -->
   <exec_depend>python3-osqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
