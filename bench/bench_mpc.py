@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -103,6 +104,44 @@ def robustness(config, params, touch, imu, seed) -> dict:
     }
 
 
+def solver_timing() -> dict:
+    """MpcLaw.command alone (the QP's update and solve, no estimator, no ROS) on its own linear
+    model from 5, 10 and 15 cm, 2 s each: less sensitive to the machine's load than the node."""
+    from pamplate_control.config import build_law
+    from pamplate_control.law import LawInput
+
+    params = load_plant_params(CONFIG / "plant.yaml")
+    base = load_controller_config(CONFIG / "controller.yaml")
+    law = build_law(params, replace(base, law="mpc", mpc=replace(base.mpc, time_budget=1.0)))
+    zero = np.zeros(10)
+
+    def hold(offsets):  # the centre, still
+        return np.zeros((len(offsets), 10)), np.zeros((len(offsets), 2))
+
+    times, cpu, iterations = [], [], []
+    for start in STARTS:
+        law.reset()
+        x, u = np.zeros(10), np.zeros(2)
+        x[0] = start
+        for _ in range(int(2.0 / law.design.period)):
+            began = time.thread_time()
+            out = law.command(LawInput(x.copy(), zero, np.zeros(2), u.copy(), hold))
+            cpu.append(time.thread_time() - began)
+            u = np.clip(out.u, -5.0, 5.0)
+            x = law.design.ad @ x + law.design.bd @ u
+            times.append(out.solve_time)
+            iterations.append(out.iterations)
+    t, c, it = np.array(times) * 1e3, np.array(cpu) * 1e3, np.array(iterations)
+    return {
+        "solve wall time median / p99 / max [ms]": f"{np.median(t):.3f} / {np.percentile(t, 99):.3f} / {t.max():.3f}",
+        "solve CPU time median / p99 / max [ms]": f"{np.median(c):.3f} / {np.percentile(c, 99):.3f} / {c.max():.3f}",
+        "iterations median / p99 / max": f"{np.median(it):.0f} / {np.percentile(it, 99):.0f} / {it.max()}",
+        "CPU time per iteration, median [us]": f"{np.median(c / np.maximum(it, 1)) * 1e3:.1f}",
+        "periods over 1.5 ms (wall / CPU)": f"{int((t > 1.5).sum())} / {int((c > 1.5).sum())} of {len(t)}",
+        "load average (1 min)": f"{os.getloadavg()[0]:.1f}",
+    }
+
+
 def batch(seed: int, laws, with_tracking: bool) -> dict[str, dict]:
     """The batch runs; the solver's time budget lifted (1 s) so that what they show is the law,
     not how loaded the machine is: the node runs below measure the budget's fallbacks."""
@@ -156,6 +195,9 @@ def main() -> int:
             ("valve never outside 0..10 V", "outside" if mpc["valve outside its range"] else "inside",
              not mpc["valve outside its range"]),
         ]
+    if "mpc" in args.laws:
+        print("## MPC solver alone: linear model, from 5, 10 and 15 cm, 2 s each\n")
+        table({"mpc": solver_timing()})
     if not args.skip_ros:
         runs = {}
         for law in args.laws:
