@@ -132,6 +132,26 @@ def test_out_of_time_it_falls_back_to_the_lqr_command():
     assert not in_time.fell_back and in_time.iterations > 0
 
 
+def test_a_ctrl_c_during_a_solve_reaches_the_process():
+    """OSQP catches SIGINT while it solves; the law passes it on (the launcher's stop of a
+    controller in the middle of a solve was lost, and the node was killed 10 s later)."""
+    import signal
+    import threading
+
+    law = mpc_law(tolerance=1e-12)  # a solve that runs to OSQP's iteration limit
+    x0 = np.zeros(10)
+    x0[0] = 0.1
+    seen = []
+    previous = signal.signal(signal.SIGINT, lambda *_: seen.append(True))
+    try:
+        threading.Timer(0.002, signal.raise_signal, (signal.SIGINT,)).start()
+        out = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert out.fell_back  # interrupted: this period gets the LQR command
+    assert seen == [True]
+
+
 @pytest.mark.parametrize(
     "change, reason",
     [

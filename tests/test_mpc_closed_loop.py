@@ -3,7 +3,8 @@
 Simulated time; the solver's time budget is generous so that the behaviour does not
 depend on how busy the machine is (the fallback has its own test in test_mpc.py, the
 solve times are measured by bench/bench_mpc.py). Margins against the benchmark: settling
-from 10 cm about 0.8 s, plate angle 0.1 rad.
+from 10 cm about 0.84 s from the run's start (0.74 s from the first command), plate angle
+0.096 rad.
 """
 
 from dataclasses import replace
@@ -39,7 +40,7 @@ def test_from_ten_centimetres_faster_than_lqr_and_within_the_plate_angle():
     lqr = run_rig(PARAMS, BASE, TOUCH, IMU, start_at(0.1), 3.0, seed=1)
     assert np.abs(lqr.states[:, 0, 4]).max() > 0.12  # the LQR passes the limit
     assert np.abs(mpc.states[:, 0, 4]).max() < 0.103  # 0.1 rad, with 3 % for the soft limit and model error
-    assert settled_after(mpc)[0] < 1.0 < settled_after(lqr)[0]  # about 0.8 s and 1.1 s
+    assert settled_after(mpc)[0] < 1.0 < settled_after(lqr)[0]  # about 0.84 s and 1.1 s
     assert not mpc.left_plate.any()
 
 

@@ -28,6 +28,7 @@ the MPC's aggressive weights, which without the limits tilted the plate to 0.4 r
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass
 
@@ -289,6 +290,10 @@ class MpcLaw:
             self._solver.warm_start(x=z[self._shift_x], y=y[self._shift_y])
         result = self._solver.solve(raise_error=False)
         iterations = int(result.info.iter)
+        if result.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+            # OSQP takes SIGINT over while it solves and only stops: pass the Ctrl-C on to the
+            # process's own handler (rclpy's), else a node asked to stop keeps running.
+            signal.raise_signal(signal.SIGINT)
         if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self._previous = None
             lqr = law_input.feedforward - self._fallback.gain @ (law_input.state - law_input.reference)
