@@ -176,7 +176,9 @@ class MpcLaw:
             blocks["tail_sign"] = (padded(sp.csr_matrix((nt, nx + nu + ns)), sp.eye(nt)), 1)
         constraints = sp.vstack([a for a, _ in blocks.values()], format="csc")
         ends = np.cumsum([a.shape[0] for a, _ in blocks.values()])
-        self._rows = {name: slice(end - a.shape[0], end) for (name, (a, _)), end in zip(blocks.items(), ends, strict=True)}
+        self._rows = {
+            name: slice(end - a.shape[0], end) for (name, (a, _)), end in zip(blocks.items(), ends, strict=True)
+        }
         self._bound = np.concatenate([np.broadcast_to(b, len(states)) for states, b in soft]) / self._sx[
             self._soft_states
         ]
