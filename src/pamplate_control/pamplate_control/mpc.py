@@ -10,7 +10,8 @@ covers the transport delay),
          valve range (hard), |u_k - u_{k-1}| <= slew_rate * period (hard, if slew_rate > 0),
          |theta_k| <= max_angle + s,  |position_k| <= half plate - edge_margin + s,  s >= 0,
          |theta of Acl^j e_N| <= max_angle + s_tail, j = tail_stride, 2 tail_stride, .. <= tail
-         (the tail: the terminal LQR's own prediction past the horizon, one slack per axis),
+         (the tail: the terminal LQR's own prediction past the horizon, Acl = Ad - Bd K, e = x - r;
+         one slack per axis),
 
 with (r_k, f_k) the reference preview and P the Riccati solution of the LQR design
 (``design``, gain K). The inputs are written as the LQR's plus a correction,
