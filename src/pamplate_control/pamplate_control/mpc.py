@@ -48,10 +48,11 @@ from pamplate_control.lqr import LqrDesign
 ANGLE_STATES = (AXIS_X[2], AXIS_Y[2])
 POSITION_STATES = (AXIS_X[0], AXIS_Y[0])
 #: OSQP step size, fixed so the KKT matrix is factorised once per design (an adaptive one
-#: refactorises). From 5, 10 and 15 cm on the linear model (horizon 30, no tail) the
-#: iterations' median / p99 were 15 / 175 with 0.3, 20 / 115 with 0.5, 20 / 65 with 1.0,
-#: 25 / 55 with 1.5 and 35 / 60 with 2.0; 0.1 needed up to 745.
-RHO = 1.0
+#: refactorises). Measured in the batch closed loop (sensor noise, estimator), at rest and
+#: from 10 cm, iterations median / p99: 0.3: 45 / 56 and 35 / 55; 0.5: 75 / 95 and 55 / 91;
+#: 1.0: 150 / 185 at rest. (Noise-free, on the linear model alone, 1.0 looked best: that
+#: misled a first tuning into a step size that ran out of time in the node.)
+RHO = 0.3
 #: [s] OSQP's time limit until the first solve (which is charged the factorisation) is done.
 SETUP_TIME_LIMIT = 1.0
 #: Iterations between OSQP's termination checks (default 25: a solve took 25 at least).
