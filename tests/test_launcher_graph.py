@@ -198,6 +198,16 @@ def test_lockstep_puts_the_simulator_in_step_with_the_controller_and_the_rest_on
         build_scenario(parser().parse_args(["--lockstep", "--hardware"]), CONFIG)
 
 
+def test_lockstep_lets_the_mpc_solve_finish_unless_told_otherwise():
+    # On simulated time a wall-clock budget would make the law depend on the machine's load.
+    default = build_scenario(parser().parse_args(["--lockstep"]), CONFIG)
+    assert default.parameters["controller"]["mpc.time_budget"] == graph.LOCKSTEP_SOLVE_BUDGET
+    told = build_scenario(parser().parse_args(["--lockstep", "--set", "controller:mpc.time_budget=0.003"]), CONFIG)
+    assert told.parameters["controller"]["mpc.time_budget"] == 0.003
+    real_time = build_scenario(parser().parse_args([]), CONFIG)
+    assert "mpc.time_budget" not in real_time.parameters.get("controller", {})
+
+
 def test_a_scenario_runs_on_a_randomised_plant_by_flag_or_by_its_own_key():
     scenario = build_scenario(parser().parse_args(["--scenario", "demo", "--randomize-plant", "7"]), CONFIG)
     assert scenario.parameters["simulator"] == {"randomize_seed": 7}

@@ -26,6 +26,11 @@ SIM_LOCKSTEP_PERIOD = "lockstep_period"
 CONTROLLER_RATE = "rate"  # [Hz] the controller's parameter: the lock-step period is its inverse
 USE_SIM_TIME = "use_sim_time"
 REALTIME_PRIORITY = "realtime_priority"
+MPC_TIME_BUDGET = "mpc.time_budget"
+#: [s] In lock-step the simulator waits for each command, so a solve's wall time never
+#: makes it late; the real-time budget (2 ms) would make the law's choice depend on the
+#: machine's load (at load 13-20, 4373 of 5827 MPC periods fell back to LQR).
+LOCKSTEP_SOLVE_BUDGET = 0.1
 
 
 @dataclass(frozen=True)
@@ -136,6 +141,7 @@ def lockstep_parameters(parameters: dict, config_dir: Path, record: bool) -> dic
     # machine (the recorder lost half the messages, the launcher's clock lagged 2 s).
     for node in (SIMULATOR, "controller"):
         parameters.setdefault(node, {})[REALTIME_PRIORITY] = 0
+    parameters["controller"].setdefault(MPC_TIME_BUDGET, LOCKSTEP_SOLVE_BUDGET)
     for node in ("reference", "controller", *(("recorder",) if record else ())):
         parameters.setdefault(node, {})[USE_SIM_TIME] = True
     return parameters
