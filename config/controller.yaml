@@ -70,6 +70,10 @@
     # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
     # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
     # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
+    excitation:                  # identification input (docs/identification.md); off at amplitude 0
+      amplitude: 0.0             # [V] PRBS of +- this added to the law's command, per axis
+      bit_period: 0.02           # [s] each bit held this long (4 control periods)
+      start: 1.0                 # [s] after the loop went active
     mpc:
       horizon: 30                # [periods] 0.15 s at 200 Hz; the LQR's cost-to-go beyond
       max_angle: 0.095           # [rad] plate angle (soft); 5 % under the 0.1 rad of reference.yaml for the model error

@@ -20,6 +20,7 @@ EXECUTABLES = {
     ("pamplate_bringup", "launch"): None,
     ("pamplate_bringup", "report"): None,
     ("pamplate_bringup", "experiments"): None,
+    ("pamplate_bringup", "identify"): None,
     ("pamplate_driver", "driver"): "driver",
     ("pamplate_sim", "emulated_arduino"): None,
     ("pamplate_driver", "calibrate"): None,

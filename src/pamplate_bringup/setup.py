@@ -28,6 +28,7 @@ setup(
             "recorder = pamplate_bringup.recorder_node:main",
             "report = pamplate_bringup.report:main",
             "experiments = pamplate_bringup.experiments:main",
+            "identify = pamplate_bringup.identify:main",
         ],
     },
 )

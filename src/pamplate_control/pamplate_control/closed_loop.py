@@ -73,6 +73,7 @@ def run_rig(
     stall: tuple[float, float] | None = None,
     command_timeout: float = 0.05,
     effects: PlantEffects | None = None,
+    observe: Callable[[str, float, object], None] | None = None,
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
@@ -157,10 +158,14 @@ def run_rig(
             next_x += screen_period
         elif t == next_y:
             reading = screen.sample(pending_x[1], plant.state.copy())
+            if observe is not None:
+                observe("touch", pending_x[0], reading)
             deliver(t, sensor_delay, functools.partial(feed_touch, pending_x[0], t, reading))
             pending_x = None
         elif t == next_imu:
             reading = gyro.sample(plant.state.copy(), plant.state_derivative(held()), t - (last_imu or t))
+            if observe is not None:
+                observe("imu", t, reading)
             deliver(t, sensor_delay, functools.partial(feed_imu, t, reading))
             last_imu = t
             next_imu += imu_period

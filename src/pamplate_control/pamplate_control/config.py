@@ -29,6 +29,7 @@ from pamplate_control.estimator import (
     EstimatorConfig,
     KalmanEstimator,
 )
+from pamplate_control.excitation import ExcitationConfig, ExcitedLaw
 from pamplate_control.failsafe import FailsafeConfig
 from pamplate_control.feedforward import feedforward_from_model
 from pamplate_control.law import ControlLaw, LqrLaw
@@ -52,6 +53,7 @@ GROUPS = {
     "disturbance": DisturbanceConfig,
     "mpc": MpcLimits,
     "mpc.bryson": BrysonLimits,
+    "excitation": ExcitationConfig,
 }
 #: The control laws (parameter ``law``).
 LAWS = ("lqr", "mpc")
@@ -95,6 +97,7 @@ class ControllerConfig:
     disturbance: DisturbanceConfig
     mpc: MpcLimits
     mpc_bryson: BrysonLimits
+    excitation: ExcitationConfig
     q: np.ndarray | None = None  # explicit weights, None: Bryson's rule
     r: np.ndarray | None = None
 
@@ -200,14 +203,17 @@ def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
 
 
 def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
-    """The control law of ``config`` on ``params``; ValueError naming the parameter if none."""
+    """The control law of ``config`` on ``params`` (with the identification input of
+    ``excitation.*`` if its amplitude is not 0); ValueError naming the parameter if none."""
     if config.law == "lqr":
-        return LqrLaw(design(params, config))
-    try:
-        terminal = design_lqr(params, config.period, *bryson_weights(config.mpc_bryson))
-    except ValueError as error:
-        raise ValueError(f"mpc.bryson.*: {error}") from None
-    return MpcLaw(terminal, params, config.mpc, fallback=design(params, config))
+        law = LqrLaw(design(params, config))
+    else:
+        try:
+            terminal = design_lqr(params, config.period, *bryson_weights(config.mpc_bryson))
+        except ValueError as error:
+            raise ValueError(f"mpc.bryson.*: {error}") from None
+        law = MpcLaw(terminal, params, config.mpc, fallback=design(params, config))
+    return ExcitedLaw(law, config.excitation, config.period) if config.excitation.amplitude > 0 else law
 
 
 def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:

@@ -28,7 +28,7 @@ from pamplate_control.timing import LoopTiming
 from pamplate_msgs.msg import ControllerStatus, PlateState, ValveCommand
 
 #: Parameters whose change only needs a new law (gains, MPC); any other restarts the estimator.
-GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward", "law", "mpc.")
+GAIN_ONLY = ("bryson.", "lqr.", "rate", "feedforward", "law", "mpc.", "excitation.")
 DIAGNOSTICS_PERIOD = 1.0  # [s]
 #: Topics a rig has one publisher of (valve_command: this node); a second is a fault.
 SINGLE_PUBLISHER = (topics.REFERENCE, topics.TOUCHSCREEN, topics.IMU, topics.VALVE_COMMAND)

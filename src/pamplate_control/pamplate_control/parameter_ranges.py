@@ -62,6 +62,9 @@ CONTROLLER = {
     "mpc.slack_weight": Range(1e-3, 1e9),  # [-]
     "mpc.tolerance": Range(1e-9, 1.0),  # [-]
     "mpc.time_budget": Range(1e-5, 1.0),  # [s]
+    "excitation.amplitude": Range(0.0, 2.0),  # [V] 0: off; 2 V accelerates the plate at ~500 rad/s^2
+    "excitation.bit_period": Range(1e-3, 10.0),  # [s]
+    "excitation.start": Range(0.0, 3600.0),  # [s]
 }
 
 REFERENCE = {

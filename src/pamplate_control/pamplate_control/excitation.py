@@ -1,0 +1,78 @@
+"""An identification input added to the control law's command (no ROS).
+
+controller.yaml ``excitation.*``: with ``amplitude`` > 0 the law's valve command gets a
+pseudo-random binary sequence (a maximum-length sequence, ``scipy.signal.max_len_seq``)
+of +-``amplitude`` volts per axis, each bit held ``bit_period`` seconds, from ``start``
+seconds after the loop went active (the estimator settled). The x and y axes take the
+sequence at two phases half its length apart, so they are uncorrelated. The feedback
+stays closed around it, so the plate and the ball stay where the law holds them while
+the input is rich enough to separate the valve lag, the delay and the loop gain
+(docs/identification.md). The estimator is driven by the applied command, excitation
+included, as by any command.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.signal
+from pamplate_runtime.config import documented
+
+from pamplate_control.law import ControlLaw, LawInput, LawOutput
+from pamplate_control.lqr import LqrDesign
+
+#: Register length of the sequence: 2^10 - 1 bits (20 s at 20 ms a bit) before it repeats.
+SEQUENCE_BITS = 10
+
+
+@dataclass(frozen=True)
+class ExcitationConfig:
+    """controller.yaml ``excitation.*``."""
+
+    amplitude: float = documented("V", "PRBS added to the law's valve command, +- this; 0 = off")
+    bit_period: float = documented("s", "how long each PRBS bit is held (a multiple of the control period)")
+    start: float = documented("s", "from the loop going active (after the warm-up) to the first bit")
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.amplitude) and self.amplitude >= 0):
+            raise ValueError(f"excitation.amplitude must be >= 0 V, got {self.amplitude}")
+        if not (np.isfinite(self.bit_period) and self.bit_period > 0):
+            raise ValueError(f"excitation.bit_period must be > 0 s, got {self.bit_period}")
+        if not (np.isfinite(self.start) and self.start >= 0):
+            raise ValueError(f"excitation.start must be >= 0 s, got {self.start}")
+
+
+def prbs(config: ExcitationConfig, t: np.ndarray) -> np.ndarray:
+    """(len(t), 2) [V] the excitation at times t [s] from the loop going active."""
+    t = np.asarray(t, dtype=float)
+    sequence = scipy.signal.max_len_seq(SEQUENCE_BITS)[0] * 2.0 - 1.0
+    bit = np.floor((t - config.start) / config.bit_period + 1e-9).astype(int)
+    phases = np.stack([bit, bit + len(sequence) // 2], axis=-1) % len(sequence)
+    return np.where((t >= config.start)[..., None], config.amplitude * sequence[phases], 0.0)
+
+
+class ExcitedLaw:
+    """A control law with :func:`prbs` added to its command; periods counted from its reset."""
+
+    def __init__(self, law: ControlLaw, config: ExcitationConfig, period: float):
+        self.law, self.config, self.period = law, config, period
+        self._periods = 0
+
+    @property
+    def name(self) -> str:
+        return self.law.name
+
+    @property
+    def design(self) -> LqrDesign:
+        return self.law.design
+
+    def command(self, law_input: LawInput) -> LawOutput:
+        output = self.law.command(law_input)
+        added = prbs(self.config, np.array([self._periods * self.period]))[0]
+        self._periods += 1
+        return replace(output, u=output.u + added)
+
+    def reset(self) -> None:
+        self._periods = 0
+        self.law.reset()

@@ -1,0 +1,393 @@
+"""Plant identification from a recorded experiment (no ROS): valve commands, IMU, touchscreen.
+
+Per axis (x: ``theta_x``, valve_x; y: ``theta_y``, valve_y), from the linear model of
+docs/model.md with the ball's weight kept as a measured input:
+
+* **Gyro**: ``w_m = k theta_dot + b`` (scale k, bias b). The accelerometer reads the angle,
+  ``theta_acc = asin(a / g)``; regressing it on the integrated gyro,
+  ``theta_acc = I / k - (b / k) t + c`` with ``I = int w_m dt`` (linear least squares;
+  the noisy accelerometer is the dependent variable), gives k, b and the absolute angle
+  ``theta = (I - b t - c') / k`` without the accelerometer's noise.
+* **Plate**: ``theta_ddot = G q + c_x x + a_0`` with the valve lag
+  ``tau_v q_dot + q = u(t - d) - u_0``: G = K K_v / J [rad/s^2/V] the loop gain, tau_v the
+  valve time constant, d the delay from a command's stamp to its acting on the valve
+  (transport, driver, valve electronics), c_x the ball's weight, a_0 a
+  torque offset. Integrated over windows of ``window`` seconds, each with its own initial
+  rate (which also takes the gyro bias): ``w_m / k = w_0 + G Q(t) + c_x X(t) + a_0 t`` with
+  ``Q = int q``, ``X = int x``. For given (tau_v, d) that is linear in the rest, so
+  ``scipy.optimize.least_squares`` searches (tau_v, d) only (variable projection), with
+  the linear parameters solved in each evaluation; q follows the exact solution of the lag
+  between the commands (piecewise constant), so the cost is smooth in d.
+* **Ball** (with a ball): ``x_ddot = -a_r (theta + theta_0) + k_c theta_ddot`` with a_r the
+  rolling gain (5/7 g for a solid ball), theta_0 the level offset (the ball rests where
+  the sensors read -theta_0) and k_c = c / m_e (the ball radius for a solid ball).
+  Integrated twice over windows, each with its own initial position and velocity:
+  ``x = x_0 + v_0 t - a_r Th2(t) - a_r theta_0 t^2 / 2 + k_c theta(t)`` with
+  ``Th2 = int int theta``: linear least squares.
+
+Standard deviations come from the residuals (``s^2 (A^T A)^-1``, the Jacobian for the
+nonlinear pair), with the sample count reduced by the residuals' lag-1 autocorrelation
+(``n (1 - rho) / (1 + rho)``): they are a guide, not a guarantee (the model is linear,
+the rig is not).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.integrate
+import scipy.optimize
+import scipy.signal
+from pamplate_sim.plant import PlantParams, linear_model
+
+#: Axis -> (index of its valve, IMU gyro component and sign giving theta_dot, accelerometer component).
+AXES = {"x": (0, 1, -1.0, 0), "y": (1, 0, 1.0, 1)}
+#: [s] bounds of the valve time constant and of the delay searched.
+TAU_BOUNDS = (2e-3, 0.5)
+DELAY_BOUNDS = (0.0, 0.1)
+#: Starting points of the (tau_v, d) search: the cost can have local minima in d.
+#: [s] commands before the fits begin: the valve lag starts from rest at the first command.
+SETTLE = 0.5
+#: [rad] beyond this plate angle the linear model the fits assume is off (reference.yaml's limit).
+LINEAR_ANGLE = 0.1
+STARTS = [(tau, d) for tau in (0.02, 0.05, 0.12) for d in (0.0, 0.01, 0.02, 0.035)]
+
+
+@dataclass(frozen=True)
+class Recording:
+    """An experiment's samples, times [s] on one clock (the header stamps)."""
+
+    valve_t: np.ndarray  # (K,) command stamps
+    valve: np.ndarray  # (K, 2) [V] valve_x, valve_y
+    imu_t: np.ndarray  # (M,)
+    gyro: np.ndarray  # (M, 3) [rad/s] angular_velocity x, y, z (REP-103)
+    accel: np.ndarray  # (M, 3) [m/s^2]
+    touch_t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (P,)
+    touch: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (P, 2) [m]
+    touching: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (P,)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    value: float
+    std: float
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Measured and predicted samples of one fit, for the report's figures."""
+
+    t: np.ndarray
+    measured: np.ndarray
+    predicted: np.ndarray
+    unit: str
+
+    @property
+    def residual(self) -> np.ndarray:
+        return self.measured - self.predicted
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residual**2)))
+
+
+@dataclass(frozen=True)
+class AxisIdentification:
+    axis: str
+    estimates: dict[str, Estimate]  # name -> value, std (see UNITS)
+    plate_fit: Fit  # plate rate [rad/s]
+    ball_fit: Fit | None  # ball position [m]; None without a ball
+    warnings: tuple[str, ...] = ()  # why the estimates may not hold
+
+
+#: Estimate name -> unit.
+UNITS = {
+    "loop_gain": "rad/s^2/V",  # G = K K_v / J
+    "valve_time_constant": "s",
+    "delay": "s",  # command stamp to the command acting
+    "gyro_bias": "rad/s",  # of the IMU component the axis reads (angular_velocity.y for x, .x for y)
+    "gyro_scale": "-",
+    "ball_weight": "rad/s^2/m",  # c_x, the ball's weight on the plate
+    "torque_offset": "rad/s^2",  # a_0
+    "rolling_gain": "m/s^2/rad",  # a_r
+    "level_offset": "rad",
+    "rolling_lever": "m",  # k_c
+}
+
+
+def _effective_count(residual: np.ndarray) -> float:
+    r = residual - residual.mean()
+    rho = float(np.dot(r[1:], r[:-1]) / max(np.dot(r, r), 1e-300))
+    rho = min(max(rho, 0.0), 0.99)
+    return len(r) * (1 - rho) / (1 + rho)
+
+
+def _covariance(jacobian: np.ndarray, residual: np.ndarray, free: int = 0) -> np.ndarray:
+    """s^2 (J^T J)^-1, s^2 = RSS / (n - parameters - ``free``) (``free``: window offsets
+    eliminated before), inflated by n / n_eff for correlated residuals."""
+    n = len(residual)
+    s2 = float(np.dot(residual, residual)) / max(n - jacobian.shape[1] - free, 1)
+    return np.linalg.pinv(jacobian.T @ jacobian) * s2 * n / _effective_count(residual)
+
+
+def _window_ids(t: np.ndarray, window: float) -> np.ndarray:
+    return np.floor((t - t[0]) / window).astype(int)
+
+
+def _demean(values: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Each column minus its mean within each window (the window offsets projected out)."""
+    values = np.asarray(values, dtype=float)
+    flat = values.reshape(len(ids), -1)
+    counts = np.bincount(ids)
+    out = np.empty_like(flat)
+    for j in range(flat.shape[1]):
+        means = np.bincount(ids, flat[:, j]) / np.maximum(counts, 1)
+        out[:, j] = flat[:, j] - means[ids]
+    return out.reshape(values.shape)
+
+
+def _project_lines(values: np.ndarray, ids: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Each column minus its least-squares line a + b tau within each window."""
+    out = np.empty_like(values)
+    for w in np.unique(ids):
+        rows = ids == w
+        basis = np.column_stack([np.ones(rows.sum()), tau[rows]])
+        coef, *_ = np.linalg.lstsq(basis, values[rows], rcond=None)
+        out[rows] = values[rows] - basis @ coef
+    return out
+
+
+def lag_integral(stamps: np.ndarray, u: np.ndarray, tau: float, delay: float, t: np.ndarray) -> np.ndarray:
+    """Q(t) = int q with tau q_dot + q = u(s - delay), u held from each stamp; q = 0 before the first."""
+    acting = stamps + delay
+    h = np.diff(acting)
+    decay = np.exp(-h / tau)
+    q = np.empty(len(u))
+    q[0] = 0.0
+    for k in range(len(h)):  # the lag's exact solution from one command to the next
+        q[k + 1] = decay[k] * q[k] + (1.0 - decay[k]) * u[k]
+    big_q = np.concatenate([[0.0], np.cumsum(u[:-1] * h + (q[:-1] - u[:-1]) * tau * (1.0 - decay))])
+    k = np.searchsorted(acting, t, side="right") - 1
+    before = k < 0
+    k = np.maximum(k, 0)
+    s = np.maximum(t - acting[k], 0.0)
+    value = big_q[k] + u[k] * s + (q[k] - u[k]) * tau * (1.0 - np.exp(-s / tau))
+    return np.where(before, 0.0, value)
+
+
+def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return scipy.integrate.cumulative_trapezoid(y, t, initial=0.0)
+
+
+def _gyro_calibration(t, rate, accel_angle):
+    """k, b, the absolute angle theta(t) and their standard deviations (see the module docstring)."""
+    integral = _cumulative(t, rate)
+    a = np.column_stack([integral, t - t[0], np.ones_like(t)])
+    coef, *_ = np.linalg.lstsq(a, accel_angle, rcond=None)
+    residual = accel_angle - a @ coef
+    cov = _covariance(a, residual)
+    alpha, beta, gamma = coef
+    k, b = 1.0 / alpha, -beta / alpha
+    # d(k)/d(alpha) = -1/alpha^2; d(b)/d(alpha, beta) = (beta/alpha^2, -1/alpha)
+    k_std = math.sqrt(cov[0, 0]) / alpha**2
+    jb = np.array([beta / alpha**2, -1.0 / alpha])
+    b_std = math.sqrt(float(jb @ cov[:2, :2] @ jb))
+    theta = alpha * integral + beta * (t - t[0]) + gamma
+    return k, b, theta, Estimate(k, k_std), Estimate(b, b_std)
+
+
+def lowpass(t: np.ndarray, values: np.ndarray, cutoff: float) -> np.ndarray:
+    """The IMU's first-order low-pass at ``cutoff`` [Hz] (0: none), one step per sample, as
+    pamplate_sim.sensors.ImuModel applies it; started at the first value."""
+    if cutoff <= 0:
+        return values
+    blend = 1.0 - math.exp(-2.0 * math.pi * cutoff * float(np.median(np.diff(t))))
+    zi = scipy.signal.lfilter_zi([blend], [1.0, blend - 1.0])
+    columns = np.atleast_2d(values.T).T
+    out = np.column_stack([scipy.signal.lfilter([blend], [1.0, blend - 1.0], c, zi=zi * c[0])[0]
+                           for c in columns.T])
+    return out.reshape(values.shape)
+
+
+def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: float, ball_x, window: float,
+               neutral: float, cutoff: float):
+    """The plate's fit over the IMU samples ``rows``; the lag and the low-pass run over the
+    whole recording (from its first command), so that they start in the right state."""
+    t = rec.imu_t
+    rate = (sign * rec.gyro[:, AXES_BY_INDEX[axis]] / k)[rows]
+    ids = _window_ids(t[rows], window)
+    y = _demean(rate, ids)
+    u = rec.valve[:, axis] - neutral
+    fixed = [t - t[0]] + ([] if ball_x is None else [_cumulative(t, ball_x)])
+    fixed = _demean(lowpass(t, np.column_stack(fixed), cutoff)[rows], ids)
+
+    def regressors(p):
+        big_q = lowpass(t, lag_integral(rec.valve_t, u, p[0], p[1], t), cutoff)[rows]
+        return np.column_stack([_demean(big_q, ids), fixed])
+
+    def solve(p):
+        a = regressors(p)
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        return coef, y - a @ coef
+
+    best = None
+    for start in STARTS:
+        result = scipy.optimize.least_squares(
+            lambda p: solve(p)[1], start, bounds=([TAU_BOUNDS[0], DELAY_BOUNDS[0]], [TAU_BOUNDS[1], DELAY_BOUNDS[1]]),
+            x_scale=[0.01, 0.005], diff_step=1e-3,
+        )
+        if best is None or result.cost < best.cost:
+            best = result
+    p = best.x
+    coef, residual = solve(p)
+    # the whole Jacobian at the optimum: the linear columns, and the model's change with (tau, d)
+    columns = [regressors(p)]
+    for j, step in enumerate((1e-4, 1e-5)):
+        up, down = p.copy(), p.copy()
+        up[j] += step
+        down[j] -= step
+        columns.append(((regressors(up) - regressors(down)) @ coef / (2 * step))[:, None])
+    jac = np.column_stack(columns)
+    cov = _covariance(jac, residual, free=len(np.unique(ids)))
+    std = np.sqrt(np.diag(cov))
+    fit = Fit(t[rows], rate, rate - residual, "rad/s")
+    return p, std[-2:], coef, std[:-2], fit
+
+
+def _ball_fit(rec: Recording, rows: np.ndarray, axis: int, t_imu, theta, window: float):
+    keep = rec.touching & rows
+    t = rec.touch_t[keep]
+    x = rec.touch[keep, axis]
+    th = np.interp(t, t_imu, theta)
+    th2 = np.interp(t, t_imu, _cumulative(t_imu, _cumulative(t_imu, theta)))
+    ids = _window_ids(t, window)
+    windows, first = np.unique(ids, return_index=True)
+    tau = t - t[first[np.searchsorted(windows, ids)]]
+    a = _project_lines(np.column_stack([th2, 0.5 * tau**2, th]), ids, tau)
+    y = _project_lines(x, ids, tau)
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    residual = y - a @ coef
+    cov = _covariance(a, residual, free=2 * len(windows))
+    fit = Fit(t, x, x - residual, "m")
+    return coef, cov, fit
+
+
+#: gyro component read by each valve index (x axis: angular_velocity.y; y axis: .x).
+AXES_BY_INDEX = {index: gyro for index, gyro, _, _ in AXES.values()}
+
+
+def identify_axis(
+    rec: Recording,
+    name: str,
+    neutral: float = 5.0,
+    gravity: float = 9.81,
+    gyro_cutoff: float = 0.0,
+    window: float = 1.0,
+    ball_window: float = 1.0,
+    ball: bool = True,
+    start: float = -math.inf,
+    end: float = math.inf,
+) -> AxisIdentification:
+    """Estimates of one axis (``"x"`` or ``"y"``); ``gyro_cutoff`` [Hz] the IMU's low-pass
+    (simulator.yaml ``imu.lowpass_cutoff``; 0: none), put into the model. The fits use the
+    samples from ``start`` to ``end`` [s], and not the first :data:`SETTLE` seconds of
+    commands (the valve lag starts from rest at the first command)."""
+    index, gyro_component, sign, accel_component = AXES[name]
+    t = rec.imu_t
+    first = max(start, rec.valve_t[0] + SETTLE) if len(rec.valve_t) else start
+    rows = (t >= first) & (t <= end)
+    touch_rows = (rec.touch_t >= first) & (rec.touch_t <= end)
+    if rows.sum() < 100 or len(rec.valve_t) < 100:
+        raise ValueError(f"too few samples to identify ({rows.sum()} IMU from {first:.3f} s to {end:.3f} s, "
+                         f"{len(rec.valve_t)} commands)")
+    accel_angle = np.arcsin(np.clip(rec.accel[rows, accel_component] / gravity, -1.0, 1.0))
+    k, b, theta, k_est, b_est = _gyro_calibration(t[rows], sign * rec.gyro[rows, gyro_component], accel_angle)
+    with_ball = ball and np.count_nonzero(rec.touching & touch_rows) > 100
+    ball_x = np.interp(t, rec.touch_t[rec.touching], rec.touch[rec.touching, index]) if with_ball else None
+    (tau, delay), (tau_std, delay_std), coef, coef_std, plate = _plate_fit(rec, rows, index, sign, k, ball_x,
+                                                                        window, neutral, gyro_cutoff)
+    estimates = {
+        "loop_gain": Estimate(coef[0], math.hypot(coef_std[0], abs(coef[0]) * k_est.std / k)),
+        "valve_time_constant": Estimate(tau, tau_std),
+        "delay": Estimate(delay, delay_std),
+        # the IMU component's bias: w_m = sign * gyro, so gyro's bias is sign * b
+        "gyro_bias": Estimate(sign * b, b_est.std),
+        "gyro_scale": Estimate(k - 1.0, k_est.std),
+        "torque_offset": Estimate(coef[1], coef_std[1]),
+    }
+    ball_fit = None
+    if with_ball:
+        estimates["ball_weight"] = Estimate(coef[2], coef_std[2])
+        (m_th2, m_quad, k_c), cov, ball_fit = _ball_fit(rec, touch_rows, index, t[rows], theta, ball_window)
+        rolling, offset = -m_th2, m_quad / m_th2
+        grad = np.array([-m_quad / m_th2**2, 1.0 / m_th2])
+        estimates["rolling_gain"] = Estimate(rolling, math.sqrt(cov[0, 0]))
+        estimates["level_offset"] = Estimate(offset, math.sqrt(float(grad @ cov[:2, :2] @ grad)))
+        estimates["rolling_lever"] = Estimate(k_c, math.sqrt(cov[2, 2]))
+    peak = float(np.abs(theta).max())
+    warnings = () if peak <= LINEAR_ANGLE else (
+        f"axis {name}: the plate reached {peak:.3f} rad, beyond the linear range ({LINEAR_ANGLE} rad) the fits "
+        f"assume: lower excitation.amplitude, or set delay.command to a better guess, and repeat",)
+    return AxisIdentification(name, estimates, plate, ball_fit, warnings)
+
+
+def identify(rec: Recording, **kwargs) -> dict[str, AxisIdentification]:
+    """Both axes (keyword arguments: :func:`identify_axis`)."""
+    return {name: identify_axis(rec, name, **kwargs) for name in AXES}
+
+
+def combine(results: list[dict[str, AxisIdentification]]) -> dict[str, dict[str, Estimate]]:
+    """Per axis and quantity, the inverse-variance weighted mean of several experiments'
+    estimates (a plate-only experiment gives no ball quantities: those come from the others)."""
+    combined: dict[str, dict[str, Estimate]] = {}
+    for name in AXES:
+        values: dict[str, list[Estimate]] = {}
+        for result in results:
+            for quantity, estimate in result[name].estimates.items():
+                values.setdefault(quantity, []).append(estimate)
+        combined[name] = {quantity: weighted_mean(estimates) for quantity, estimates in values.items()}
+    return combined
+
+
+def weighted_mean(estimates: list[Estimate]) -> Estimate:
+    """Inverse-variance weighted mean and its standard deviation."""
+    weights = np.array([1.0 / max(e.std, 1e-300) ** 2 for e in estimates])
+    return Estimate(float(np.dot(weights, [e.value for e in estimates]) / weights.sum()),
+                    float(1.0 / math.sqrt(weights.sum())))
+
+
+def loop_gains(params: PlantParams) -> np.ndarray:
+    """(2,) G = theta_ddot per volt off neutral in steady state (x, y) of the linear model of ``params``."""
+    a, _ = linear_model(params)
+    return np.array([a[5, 8], a[7, 9]]) * params.valve_gain
+
+
+@dataclass(frozen=True)
+class Overlay:
+    """What plant.yaml can hold of the estimates, on top of ``base``."""
+
+    params: PlantParams  # base with valve_gain and valve_time_constant identified
+    valve_gain: Estimate  # [Pa/V]
+    valve_time_constant: Estimate  # [s]
+    command_delay: Estimate  # [s] for controller.yaml delay.command
+    gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
+
+
+def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) -> Overlay:
+    """plant.yaml has one valve gain and one time constant for both axes: the gain that fits
+    both loop gains best in the log (their geometric mean, the geometry of ``base`` kept:
+    J and K come from measured lengths and masses), the time constant and the delay as
+    inverse-variance means of the axes."""
+    gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
+    gain_std = np.array([estimates[n]["loop_gain"].std for n in AXES])
+    ratio = gains / loop_gains(base)
+    scale = float(np.exp(np.mean(np.log(ratio))))
+    valve_gain = Estimate(base.valve_gain * scale,
+                          base.valve_gain * scale * 0.5 * float(np.hypot(*(gain_std / gains))))
+
+    tau, delay = (weighted_mean([estimates[n][q] for n in AXES]) for q in ("valve_time_constant", "delay"))
+    params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value)
+    return Overlay(params, valve_gain, tau, delay, gains / loop_gains(params))
+

@@ -1,0 +1,159 @@
+"""Identification from recorded experiments (issue 15, part 2), on the batch simulator.
+
+The plants are randomised (pamplate_sim.randomize: every plant.yaml parameter within
++-20 %, a level offset within +-1 deg, 5-20 ms of command delay; a gyro bias within
++-0.3 deg/s), the controller runs on the nominal design with a guessed 10 ms delay and
+its PRBS excitation (0.1 V, 20 ms bits), and the identification gets only what a bag
+holds: commands, IMU and touchscreen readings with their stamps.
+
+Tolerances (docs/identification.md has what was measured): loop gain and valve time
+constant 5 %, delay 2 ms, gyro bias 1e-4 rad/s, level offset 0.5 mrad, rolling gain 3 %.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+from identification_runs import CONTROLLER, EXCITATION, IMU, NOMINAL, TOUCH, controller, excited_run, random_plant
+from pamplate_control.closed_loop import Delay, run_rig
+from pamplate_control.config import design
+from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
+from pamplate_control.identification import combine, identify, lag_integral, loop_gains, plant_overlay
+from pamplate_control.law import LawInput, LqrLaw
+
+#: Seeds of plants whose experiment stays in the linear range (|theta| < 0.1 rad).
+SEEDS = (1, 3)
+DURATION = 6.0  # [s] of which the fits use from 1 s on
+TOLERANCE = {"loop_gain": 0.05, "valve_time_constant": 0.05, "rolling_gain": 0.03}
+ROLLING_GAIN = 5 / 7 * NOMINAL.gravity
+
+
+@functools.cache
+def experiment(seed: int):
+    """(true plant, its recorded excited run, the identification) of plant ``seed``; each
+    seed's run is paid by the first test that needs it (each within pytest's timeout)."""
+    plant = random_plant(seed)
+    recorded = excited_run(plant, DURATION, seed=seed)
+    return plant, recorded, identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+
+
+def test_prbs_is_a_binary_sequence_of_the_amplitude_from_its_start():
+    config = ExcitationConfig(amplitude=0.2, bit_period=0.02, start=0.5)
+    t = np.arange(0, 20.0, 0.005)
+    u = prbs(config, t)
+    assert np.all(u[t < 0.5] == 0.0)
+    assert set(np.unique(u[t >= 0.5])) == {-0.2, 0.2}
+    assert np.all(u[(t >= 0.5) & (t < 0.52)] == u[t >= 0.5][0])  # held for one bit
+    x, y = u[t >= 0.5].T
+    assert abs(np.corrcoef(x, y)[0, 1]) < 0.1  # the axes are uncorrelated
+    assert abs(x.mean()) < 0.01
+
+
+def test_the_excited_law_adds_the_sequence_and_restarts_with_the_law():
+    law = LqrLaw(design(NOMINAL, CONTROLLER))
+    config = ExcitationConfig(amplitude=0.3, bit_period=0.01, start=0.0)
+    excited = ExcitedLaw(law, config, 0.005)
+    z = np.zeros(10)
+    law_input = LawInput(z, z, np.zeros(2), np.zeros(2), None)
+    first = [excited.command(law_input).u for _ in range(6)]
+    assert np.allclose(first, prbs(config, np.arange(6) * 0.005))
+    excited.reset()
+    assert np.allclose(excited.command(law_input).u, first[0])
+    assert excited.name == "lqr" and excited.design is law.design
+
+
+def test_the_lag_integral_is_the_exact_solution():
+    """Q = int q with tau q' + q = u(t - d) held from each stamp, against scipy's solve_ivp."""
+    from scipy.integrate import solve_ivp
+
+    rng = np.random.default_rng(0)
+    stamps = np.cumsum(rng.uniform(0.004, 0.006, 60))
+    u = rng.normal(size=60)
+    tau, delay = 0.04, 0.0123
+    t = np.linspace(stamps[0] + 0.02, stamps[-1], 100)
+
+    def rate(s, z):
+        k = np.searchsorted(stamps + delay, s, side="right") - 1
+        return [((u[k] if k >= 0 else 0.0) - z[0]) / tau, z[0]]
+
+    exact = solve_ivp(rate, (stamps[0], t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-10, atol=1e-12, max_step=1e-3)
+    assert np.allclose(lag_integral(stamps, u, tau, delay, t), exact.y[1], atol=1e-7)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_randomised_plants_are_recovered_within_the_tolerances(seed):
+    plant, recorded, result = experiment(seed)
+    assert not recorded.run.left_plate.any()
+    gains = loop_gains(plant.params)
+    for i, (name, axis) in enumerate(result.items()):
+        e = axis.estimates
+        assert not axis.warnings
+        assert e["loop_gain"].value == pytest.approx(gains[i], rel=TOLERANCE["loop_gain"]), name
+        assert e["valve_time_constant"].value == pytest.approx(plant.params.valve_time_constant,
+                                                               rel=TOLERANCE["valve_time_constant"]), name
+        assert abs(e["delay"].value - plant.command_delay) < 2e-3, name
+        bias = plant.gyro_bias[1 if name == "x" else 0]
+        assert abs(e["gyro_bias"].value - bias) < 1e-4, name
+        assert abs(e["level_offset"].value - plant.level_offset[i]) < 5e-4, name
+        assert e["rolling_gain"].value == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"]), name
+
+
+def test_an_experiment_beyond_the_linear_range_is_flagged():
+    """Plant 2 (loop gain +75 % on x, 18 ms delay) under the nominal controller with a 10 ms guess
+    swings the plate past 0.1 rad: the identification says so instead of passing it off."""
+    plant = random_plant(2)
+    recorded = excited_run(plant, 5.0, seed=2)
+    result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+    assert np.abs(recorded.run.states[:, 0, 4]).max() > 0.1
+    assert any("linear range" in w for w in result["x"].warnings)
+
+
+def settle_and_rms(params, config, plant, seed=0):
+    """Settling time to 5 mm from a 10 cm placement, and the RMS error after it settled."""
+    x0 = np.zeros(10)
+    x0[0], x0[2] = 0.1, -0.05
+    run = run_rig(params, config, TOUCH, plant.imu, x0[None], 4.0, seed=seed, plant_params=[plant.params],
+                  command_delay=Delay(plant.command_delay), effects=plant.effects)
+    error = np.hypot(run.states[:, 0, 0], run.states[:, 0, 2])
+    outside = np.flatnonzero(error > 0.005)
+    settled = run.t[outside[-1] + 1] if len(outside) else 0.0
+    return bool(run.left_plate[0]), settled, float(np.sqrt(np.mean(error[run.t >= 3.0] ** 2)))
+
+
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_the_controller_designed_on_the_identified_plant_performs_like_the_true_ones(seed):
+    plant, _, result = experiment(seed)
+    overlay = plant_overlay(combine([result]), NOMINAL)
+    no_excitation = replace(EXCITATION, amplitude=0.0)
+    true_design = settle_and_rms(plant.params, controller(no_excitation, plant.command_delay), plant)
+    identified = settle_and_rms(overlay.params, controller(no_excitation, overlay.command_delay.value), plant)
+    assert not true_design[0] and not identified[0]
+    assert identified[1] == pytest.approx(true_design[1], abs=0.15), (identified, true_design)
+    assert identified[2] < max(2 * true_design[2], 1e-3), (identified, true_design)
+
+
+def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
+    from identification_runs import write_bag
+    from pamplate_bringup.identify import main
+
+    plant, recorded, direct = experiment(SEEDS[0])
+    bag = write_bag(recorded, tmp_path / "bag")
+    out = tmp_path / "identified"
+    assert main([str(bag), "--out", str(out), "--gyro-cutoff", str(IMU.lowpass_cutoff)]) == 0
+    overlay = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
+    expected = plant_overlay(combine([direct]), NOMINAL)
+    # the bag's samples are the run's (its stamps in ns): the same answer to the fit's precision
+    assert overlay["valve_gain"] == pytest.approx(expected.params.valve_gain, rel=2e-3)
+    assert overlay["valve_time_constant"] == pytest.approx(expected.params.valve_time_constant, rel=5e-3)
+    delay = yaml.safe_load((out / "controller.yaml").read_text())["/**/controller"]["ros__parameters"]
+    assert delay["delay"]["command"] == pytest.approx(plant.command_delay, abs=2e-3)
+    identified = yaml.safe_load((out / "identified.yaml").read_text())
+    assert identified["x"]["rolling_gain"]["value"] == pytest.approx(ROLLING_GAIN, rel=0.03)
+    assert math.isfinite(identified["y"]["level_offset"]["std"])
+    assert (out / "fit-0-x.png").stat().st_size > 10_000
+    assert "![](fit-0-y.png)" in (out / "identification.md").read_text()
