@@ -75,5 +75,29 @@ scenarios:
       reference: {trajectory: center}
       controller: {law: mpc}
 
+  # Identification (docs/identification.md): the controller holds the ball at the centre
+  # and adds a PRBS of 0.1 V (20 ms bits) to both valve commands, designed for a guessed
+  # 10 ms command delay; `identify <bag>` then fits the loop gain, the valve lag, the delay,
+  # the gyro bias, the level offset and the rolling gain. On the rig: `--hardware`.
+  identify_ball: &identification
+    description: ball held at the centre, PRBS of 0.1 V on both valves (for `identify`)
+    duration: 25.0
+    parameters:
+      reference: {trajectory: center}
+      controller: {excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
+                   delay.command: 0.01}
+
+  # The same on a simulated plant that is not the design model (valve 20 % stronger and
+  # slower than plant.yaml): what `identify` finds should be these values, not plant.yaml's.
+  identify_mismatch:
+    <<: *identification
+    description: identify_ball on a plant with valve_gain 1.33e5 Pa/V and valve_time_constant 0.06 s
+    parameters:
+      reference: {trajectory: center}
+      controller: {excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
+                   delay.command: 0.01}
+      simulator: {plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
+
 comparisons:
   laws: [law_lqr, law_mpc]
+

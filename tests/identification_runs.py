@@ -91,6 +91,18 @@ def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantP
     return Recorded(run, recording, x_times)
 
 
+def settle_and_rms(params: PlantParams, config: ControllerConfig, plant: TruePlant, seed: int = 0):
+    """Settling time to 5 mm from a 10 cm placement, and the RMS error after it settled."""
+    x0 = np.zeros(10)
+    x0[0], x0[2] = 0.1, -0.05
+    run = run_rig(params, config, TOUCH, plant.imu, x0[None], 4.0, seed=seed, plant_params=[plant.params],
+                  command_delay=Delay(plant.command_delay), effects=plant.effects)
+    error = np.hypot(run.states[:, 0, 0], run.states[:, 0, 2])
+    outside = np.flatnonzero(error > 0.005)
+    settled = run.t[outside[-1] + 1] if len(outside) else 0.0
+    return bool(run.left_plate[0]), settled, float(np.sqrt(np.mean(error[run.t >= 3.0] ** 2)))
+
+
 def write_bag(recorded: Recorded, path, t0_ns: int = 1_800_000_000 * 10**9):
     """The run's commands and sensor readings as a bag, written the way the recorder writes one
     (rclpy messages serialized, pamplate_bringup.bag_writer.BagWriter)."""

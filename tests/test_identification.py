@@ -19,8 +19,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
-from identification_runs import CONTROLLER, EXCITATION, IMU, NOMINAL, TOUCH, controller, excited_run, random_plant
-from pamplate_control.closed_loop import Delay, run_rig
+from identification_runs import (
+    CONTROLLER,
+    EXCITATION,
+    IMU,
+    NOMINAL,
+    controller,
+    excited_run,
+    random_plant,
+    settle_and_rms,
+)
 from pamplate_control.config import design
 from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
 from pamplate_control.identification import combine, identify, lag_integral, loop_gains, plant_overlay
@@ -111,18 +119,6 @@ def test_an_experiment_beyond_the_linear_range_is_flagged():
     result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
     assert np.abs(recorded.run.states[:, 0, 4]).max() > 0.1
     assert any("linear range" in w for w in result["x"].warnings)
-
-
-def settle_and_rms(params, config, plant, seed=0):
-    """Settling time to 5 mm from a 10 cm placement, and the RMS error after it settled."""
-    x0 = np.zeros(10)
-    x0[0], x0[2] = 0.1, -0.05
-    run = run_rig(params, config, TOUCH, plant.imu, x0[None], 4.0, seed=seed, plant_params=[plant.params],
-                  command_delay=Delay(plant.command_delay), effects=plant.effects)
-    error = np.hypot(run.states[:, 0, 0], run.states[:, 0, 2])
-    outside = np.flatnonzero(error > 0.005)
-    settled = run.t[outside[-1] + 1] if len(outside) else 0.0
-    return bool(run.left_plate[0]), settled, float(np.sqrt(np.mean(error[run.t >= 3.0] ** 2)))
 
 
 @pytest.mark.parametrize("seed", SEEDS[:2])
