@@ -163,3 +163,16 @@ def call_service(node, service_type, name: str, request, timeout: float):
     future = client.call_async(request)
     assert wait_for(future.done, timeout, spin=node.spin_for), f"{name} did not answer"
     return future.result()
+
+
+def run_launch(ros_node, log: Path, simulated: float, *args: str) -> int:
+    """``launch --lockstep ... args`` on ``ros_node``'s domain until it ends (``simulated``
+    seconds of run, the wall-clock limit from :func:`lockstep_timeout`); its exit code."""
+    launcher = start("pamplate_bringup", "launch", *LOCKSTEP_LAUNCH, *args, env=isolated_env(ros_node.domain_id),
+                     log=log)
+    try:
+        assert wait_for(lambda: launcher.poll() is not None, timeout=lockstep_timeout(simulated),
+                        spin=ros_node.spin_for)
+    finally:
+        code = stop(launcher)
+    return code

@@ -28,7 +28,18 @@ from pamplate_bringup.experiment_data import ExperimentBuilder
 from pamplate_runtime.params_files import node_key
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from ros_processes import CONFIG, LOCKSTEP_LAUNCH, ROOT, alive, isolated_env, lockstep_timeout, start, stop, wait_for
+from ros_processes import (
+    CONFIG,
+    LOCKSTEP_LAUNCH,
+    ROOT,
+    alive,
+    isolated_env,
+    lockstep_timeout,
+    run_launch,
+    start,
+    stop,
+    wait_for,
+)
 
 from pamplate_bringup import analysis
 
@@ -85,14 +96,8 @@ def test_demo_run_stabilizes_records_and_reports(ros_node, tmp_path):
     live = LiveRecorder(ros_node)
     run = tmp_path / "run"
     log = tmp_path / "launch.log"
-    launcher = start("pamplate_bringup", "launch", *LOCKSTEP_LAUNCH, "--scenario", "short_demo", "--experiments",
-                     str(_scenario_file(tmp_path)), "--record", str(run),
-                     env=isolated_env(ros_node.domain_id), log=log)
-    try:
-        assert wait_for(lambda: launcher.poll() is not None, timeout=lockstep_timeout(DURATION),
-                        spin=ros_node.spin_for)
-    finally:
-        code = stop(launcher)
+    code = run_launch(ros_node, log, DURATION, "--scenario", "short_demo", "--experiments",
+                      str(_scenario_file(tmp_path)), "--record", str(run))
     text = log.read_text()
     assert code == 0, text[-5000:]
     pids = _pids(text)

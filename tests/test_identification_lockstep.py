@@ -1,0 +1,42 @@
+"""Identification of a bag the real graph recorded: simulator, controller, reference and
+recorder in lock-step, running config/experiments.yaml's ``identify_mismatch`` (a simulated
+valve 20 % stronger and slower than plant.yaml's), then ``identify`` on the bag.
+
+The simulator node has no level offset and no randomised delay; its gyro bias is
+simulator.yaml's (0.0017, -0.0017) rad/s. Simulated time: a busy machine makes the run
+slower, not different.
+"""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+from pamplate_bringup.identify import main as identify_main
+from pamplate_sim.plant import load_plant_params
+from ros_processes import CONFIG, run_launch
+
+DURATION = 8.0  # [s] simulated
+
+
+def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_path):
+    scenario = yaml.safe_load((CONFIG / "experiments.yaml").read_text())["scenarios"]["identify_mismatch"]
+    truth = {k.removeprefix("plant."): v for k, v in scenario["parameters"]["simulator"].items()}
+    run, log = tmp_path / "run", tmp_path / "launch.log"
+    code = run_launch(ros_node, log, DURATION, "--scenario", "identify_mismatch", "--duration", str(DURATION),
+                      "--record", str(run), "--no-report")
+    assert code == 0, log.read_text()[-5000:]
+    out = tmp_path / "identified"
+    assert identify_main([str(run / "bag"), "--out", str(out), "--plant", str(CONFIG / "plant.yaml")]) == 0
+    plant = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
+    assert plant["valve_gain"] == pytest.approx(truth["valve_gain"], rel=0.05)
+    assert plant["valve_time_constant"] == pytest.approx(truth["valve_time_constant"], rel=0.05)
+    identified = yaml.safe_load((out / "identified.yaml").read_text())
+    assert identified["x"]["gyro_bias"]["value"] == pytest.approx(-0.0017, abs=1e-4)  # angular_velocity.y
+    assert identified["y"]["gyro_bias"]["value"] == pytest.approx(0.0017, abs=1e-4)  # angular_velocity.x
+    for axis in ("x", "y"):
+        assert abs(identified[axis]["level_offset"]["value"]) < 5e-4
+        assert identified[axis]["rolling_gain"]["value"] == pytest.approx(5 / 7 * 9.81, rel=0.03)
+        # the node applies a command from the instant it arrives: in lock-step, within a period
+        assert 0.0 <= identified[axis]["delay"]["value"] < 0.006
+    nominal = load_plant_params(CONFIG / "plant.yaml")
+    assert nominal.valve_gain != pytest.approx(truth["valve_gain"], rel=0.05)  # the test can tell them apart
