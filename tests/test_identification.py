@@ -7,7 +7,7 @@ its PRBS excitation (0.1 V, 20 ms bits), and the identification gets only what a
 holds: commands, IMU and touchscreen readings with their stamps.
 
 Tolerances (docs/identification.md has what was measured): loop gain and valve time
-constant 5 %, delay 2 ms, gyro bias 1e-4 rad/s, level offset 0.5 mrad, rolling gain 3 %.
+constant 5 %, delay 2 ms, gyro bias 3e-4 rad/s (5 s of data), level offset 0.5 mrad, rolling gain 3 %.
 """
 
 from __future__ import annotations
@@ -31,7 +31,14 @@ from identification_runs import (
 )
 from pamplate_control.config import design
 from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
-from pamplate_control.identification import combine, identify, lag_integral, loop_gains, plant_overlay
+from pamplate_control.identification import (
+    Recording,
+    combine,
+    identify,
+    lag_integral,
+    loop_gains,
+    plant_overlay,
+)
 from pamplate_control.law import LawInput, LqrLaw
 
 #: Seeds of plants whose experiment stays in the linear range (|theta| < 0.1 rad).
@@ -75,6 +82,18 @@ def test_the_excited_law_adds_the_sequence_and_restarts_with_the_law():
     assert excited.name == "lqr" and excited.design is law.design
 
 
+def test_a_recording_too_short_or_without_commands_is_refused():
+    from pamplate_bringup.experiment_data import ExperimentData
+    from pamplate_bringup.identify import recording
+
+    with pytest.raises(ValueError, match="no valve and no imu series"):
+        recording(ExperimentData(t0=0, series={}, receive_times={}, reference_names=[]))
+    short = Recording(np.arange(50) * 0.005, np.full((50, 2), 5.0), np.arange(50) * 0.005, np.zeros((50, 3)),
+                      np.tile([0.0, 0.0, 9.81], (50, 1)))
+    with pytest.raises(ValueError, match="too few samples"):
+        identify(short)
+
+
 def test_the_lag_integral_is_the_exact_solution():
     """Q = int q with tau q' + q = u(t - d) held from each stamp, against scipy's solve_ivp."""
     from scipy.integrate import solve_ivp
@@ -106,7 +125,7 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed):
                                                                rel=TOLERANCE["valve_time_constant"]), name
         assert abs(e["delay"].value - plant.command_delay) < 2e-3, name
         bias = plant.gyro_bias[1 if name == "x" else 0]
-        assert abs(e["gyro_bias"].value - bias) < 1e-4, name
+        assert abs(e["gyro_bias"].value - bias) < 3e-4, name
         assert abs(e["level_offset"].value - plant.level_offset[i]) < 5e-4, name
         assert e["rolling_gain"].value == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"]), name
 

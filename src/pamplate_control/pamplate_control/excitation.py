@@ -28,19 +28,11 @@ SEQUENCE_BITS = 10
 
 @dataclass(frozen=True)
 class ExcitationConfig:
-    """controller.yaml ``excitation.*``."""
+    """controller.yaml ``excitation.*`` (ranges: parameter_ranges.CONTROLLER)."""
 
     amplitude: float = documented("V", "PRBS added to the law's valve command, +- this; 0 = off")
     bit_period: float = documented("s", "how long each PRBS bit is held (a multiple of the control period)")
     start: float = documented("s", "from the loop going active (after the warm-up) to the first bit")
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.amplitude) and self.amplitude >= 0):
-            raise ValueError(f"excitation.amplitude must be >= 0 V, got {self.amplitude}")
-        if not (np.isfinite(self.bit_period) and self.bit_period > 0):
-            raise ValueError(f"excitation.bit_period must be > 0 s, got {self.bit_period}")
-        if not (np.isfinite(self.start) and self.start >= 0):
-            raise ValueError(f"excitation.start must be >= 0 s, got {self.start}")
 
 
 def prbs(config: ExcitationConfig, t: np.ndarray) -> np.ndarray:
