@@ -7,6 +7,7 @@ would: every command with its stamp, every IMU and touchscreen reading with its 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -92,15 +93,18 @@ def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantP
 
 
 def settle_and_rms(params: PlantParams, config: ControllerConfig, plant: TruePlant, seed: int = 0):
-    """Settling time to 5 mm from a 10 cm placement, and the RMS error after it settled."""
+    """(ball lost, settling time from a 10 cm placement to within 5 mm of where the ball ends
+    (its mean over the last second: an unknown level offset moves it off the centre), RMS
+    distance from the centre over the whole 4 s)."""
     x0 = np.zeros(10)
     x0[0], x0[2] = 0.1, -0.05
     run = run_rig(params, config, TOUCH, plant.imu, x0[None], 4.0, seed=seed, plant_params=[plant.params],
                   command_delay=Delay(plant.command_delay), effects=plant.effects)
-    error = np.hypot(run.states[:, 0, 0], run.states[:, 0, 2])
-    outside = np.flatnonzero(error > 0.005)
-    settled = run.t[outside[-1] + 1] if len(outside) else 0.0
-    return bool(run.left_plate[0]), settled, float(np.sqrt(np.mean(error[run.t >= 3.0] ** 2)))
+    xy = run.states[:, 0][:, [0, 2]]
+    end = xy[run.t >= run.t[-1] - 1.0].mean(axis=0)
+    outside = np.flatnonzero(np.hypot(*(xy - end).T) > 0.005)
+    settled = 0.0 if not len(outside) else run.t[outside[-1] + 1] if outside[-1] + 1 < len(run.t) else math.inf
+    return bool(run.left_plate[0]), settled, float(np.sqrt(np.mean(np.sum(xy**2, axis=1))))
 
 
 def write_bag(recorded: Recorded, path, t0_ns: int = 1_800_000_000 * 10**9):

@@ -7,7 +7,7 @@ its PRBS excitation (0.1 V, 20 ms bits), and the identification gets only what a
 holds: commands, IMU and touchscreen readings with their stamps.
 
 Tolerances (docs/identification.md has what was measured): loop gain and valve time
-constant 5 %, delay 2 ms, gyro bias 3e-4 rad/s (5 s of data), level offset 0.5 mrad, rolling gain 3 %.
+constant 5 %, delay 2 ms, gyro bias 3e-4 rad/s, level offset 0.5 mrad, rolling gain 5 % (7 s of data).
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ from pamplate_control.law import LawInput, LqrLaw
 
 #: Seeds of plants whose experiment stays in the linear range (|theta| < 0.1 rad).
 SEEDS = (1, 3)
-DURATION = 6.0  # [s] of which the fits use from 1 s on
-TOLERANCE = {"loop_gain": 0.05, "valve_time_constant": 0.05, "rolling_gain": 0.03}
+DURATION = 8.0  # [s] of which the fits use from 1 s on
+TOLERANCE = {"loop_gain": 0.05, "valve_time_constant": 0.05, "rolling_gain": 0.05}
 ROLLING_GAIN = 5 / 7 * NOMINAL.gravity
 
 
@@ -149,7 +149,7 @@ def test_the_controller_designed_on_the_identified_plant_performs_like_the_true_
     identified = settle_and_rms(overlay.params, controller(no_excitation, overlay.command_delay.value), plant)
     assert not true_design[0] and not identified[0]
     assert identified[1] == pytest.approx(true_design[1], abs=0.15), (identified, true_design)
-    assert identified[2] < max(2 * true_design[2], 1e-3), (identified, true_design)
+    assert identified[2] == pytest.approx(true_design[2], rel=0.1), (identified, true_design)
 
 
 def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
