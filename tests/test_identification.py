@@ -168,7 +168,7 @@ def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
     delay = yaml.safe_load((out / "controller.yaml").read_text())["/**/controller"]["ros__parameters"]
     assert delay["delay"]["command"] == pytest.approx(plant.command_delay, abs=2e-3)
     identified = yaml.safe_load((out / "identified.yaml").read_text())
-    assert identified["x"]["rolling_gain"]["value"] == pytest.approx(ROLLING_GAIN, rel=0.03)
+    assert identified["x"]["rolling_gain"]["value"] == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"])
     assert math.isfinite(identified["y"]["level_offset"]["std"])
     assert (out / "fit-0-x.png").stat().st_size > 10_000
     assert "![](fit-0-y.png)" in (out / "identification.md").read_text()
