@@ -7,7 +7,8 @@ For each seed: a plant from pamplate_sim.randomize (every plant.yaml parameter w
 +-20 %, level offset within +-1 deg, 5-20 ms command delay) and a gyro bias within
 +-0.3 deg/s; the nominal controller with a guessed 10 ms delay and its PRBS excitation
 (0.1 V, 20 ms bits) on the batch simulator; the identification of what a bag holds. Then
-the settling time from a 10 cm placement and the RMS error after 3 s for the controller
+the settling time from a 10 cm placement (to where the ball ends) and the RMS distance from
+the centre over the run for the controller
 designed on the true plant (and its delay), on the identified one, and on the nominal one
 with the 10 ms guess. The experiments use tests/identification_runs.py (the tests' own).
 """

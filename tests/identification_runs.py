@@ -92,14 +92,19 @@ def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantP
     return Recorded(run, recording, x_times)
 
 
+#: [s] of each settling run: from 10 cm the ball settles in 1.1-1.5 s.
+SETTLE_RUN = 3.0
+
+
 def settle_and_rms(params: PlantParams, config: ControllerConfig, plant: TruePlant, seed: int = 0):
     """(ball lost, settling time from a 10 cm placement to within 5 mm of where the ball ends
     (its mean over the last second: an unknown level offset moves it off the centre), RMS
-    distance from the centre over the whole 4 s)."""
+    distance from the centre over the whole run). Each run_rig builds its controller: at load 20
+    the Kalman filter's tables took 25-30 s of it (cProfile: scipy's expm), so the runs are short."""
     x0 = np.zeros(10)
     x0[0], x0[2] = 0.1, -0.05
-    run = run_rig(params, config, TOUCH, plant.imu, x0[None], 4.0, seed=seed, plant_params=[plant.params],
-                  command_delay=Delay(plant.command_delay), effects=plant.effects)
+    run = run_rig(params, config, TOUCH, plant.imu, x0[None], SETTLE_RUN, seed=seed,
+                  plant_params=[plant.params], command_delay=Delay(plant.command_delay), effects=plant.effects)
     xy = run.states[:, 0][:, [0, 2]]
     end = xy[run.t >= run.t[-1] - 1.0].mean(axis=0)
     outside = np.flatnonzero(np.hypot(*(xy - end).T) > 0.005)
