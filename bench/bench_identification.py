@@ -40,6 +40,8 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6])
     p.add_argument("--duration", type=float, default=12.0, help="[s] of each identification experiment")
+    p.add_argument("--no-closed-loop", dest="closed_loop", action="store_false",
+                   help="only the identification table (the settling runs cost most of the time)")
     args = p.parse_args()
     print("| seed | axis | G true | G est | err | tau_v true / est [ms] | delay true / est [ms] | "
           "gyro bias true / est [mrad/s] | level true / est [mrad] | rolling gain est (5/7 g = 7.007) | warning |")
@@ -60,18 +62,20 @@ def main() -> int:
                   f"{plant.command_delay * 1e3:.2f} / {e['delay'].value * 1e3:.2f} | "
                   f"{bias * 1e3:.3f} / {e['gyro_bias'].value * 1e3:.3f} | "
                   f"{plant.level_offset[i] * 1e3:.3f} / {e['level_offset'].value * 1e3:.3f} | "
-                  f"{e['rolling_gain'].value:.3f} | {'yes' if axis.warnings else ''} |")
+                  f"{e['rolling_gain'].value:.3f} | {'yes' if axis.warnings else ''} |", flush=True)
         overlay = plant_overlay(combine([result]), NOMINAL)
         off = replace(EXCITATION, amplitude=0.0)
-        closed.append((seed, settle_and_rms(plant.params, controller(off, plant.command_delay), plant),
-                       settle_and_rms(overlay.params, controller(off, overlay.command_delay.value), plant),
-                       settle_and_rms(NOMINAL, controller(off, GUESSED_DELAY), plant)))
+        if args.closed_loop:
+            closed.append((seed, settle_and_rms(plant.params, controller(off, plant.command_delay), plant),
+                           settle_and_rms(overlay.params, controller(off, overlay.command_delay.value), plant),
+                           settle_and_rms(NOMINAL, controller(off, GUESSED_DELAY), plant)))
+            print(f"closed loop, seed {seed}: {closed[-1][1:]}", flush=True)
     print()
     print("| seed | designed on the true plant: settling / RMS | on the identified | nominal, 10 ms guess |")
     print("|---|---|---|---|")
 
     def cell(r):
-        return "ball lost" if r[0] else f"{r[1]:.2f} s / {r[2] * 1e3:.2f} mm"
+        return "ball lost" if r[0] else f"{r[1]:.2f} s / {r[2] * 1e3:.1f} mm"
 
     for seed, true_design, identified, nominal in closed:
         print(f"| {seed} | {cell(true_design)} | {cell(identified)} | {cell(nominal)} |")
