@@ -28,14 +28,15 @@ def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_pa
     out = tmp_path / "identified"
     assert identify_main([str(run / "bag"), "--out", str(out), "--plant", str(CONFIG / "plant.yaml")]) == 0
     plant = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
-    assert plant["valve_gain"] == pytest.approx(truth["valve_gain"], rel=0.05)
+    report = (out / "identification.md").read_text()  # the fits, to trace a failure (one run gave 9237 Pa/V)
+    assert plant["valve_gain"] == pytest.approx(truth["valve_gain"], rel=0.05), report
     assert plant["valve_time_constant"] == pytest.approx(truth["valve_time_constant"], rel=0.05)
     identified = yaml.safe_load((out / "identified.yaml").read_text())
     assert identified["x"]["gyro_bias"]["value"] == pytest.approx(-0.0017, abs=1e-4)  # angular_velocity.y
     assert identified["y"]["gyro_bias"]["value"] == pytest.approx(0.0017, abs=1e-4)  # angular_velocity.x
     for axis in ("x", "y"):
         assert abs(identified[axis]["level_offset"]["value"]) < 5e-4
-        # the least precise estimate: 7.05-7.28 in three runs of this test (docs/identification.md)
+        # the least precise estimate: 7.05 to 7.28 where measured (docs/identification.md)
         assert identified[axis]["rolling_gain"]["value"] == pytest.approx(5 / 7 * 9.81, rel=0.05)
         # the node applies a command from the instant it arrives: in lock-step, within a period
         assert 0.0 <= identified[axis]["delay"]["value"] < 0.006
