@@ -140,6 +140,17 @@ def test_an_experiment_beyond_the_linear_range_is_flagged():
     assert any("linear range" in w for w in result["x"].warnings)
 
 
+def test_a_bag_that_lost_commands_is_flagged():
+    """Every 20th command missing (a recorder that dropped messages): the input between the
+    others is not known, and the identification says so."""
+    _, recorded, result = experiment(SEEDS[0])
+    assert not any("gaps" in w for w in result["x"].warnings)
+    rec = recorded.recording
+    keep = np.arange(len(rec.valve_t)) % 20 != 0
+    lossy = replace(rec, valve_t=rec.valve_t[keep], valve=rec.valve[keep])
+    assert any("gaps" in w for w in identify(lossy, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)["x"].warnings)
+
+
 @pytest.mark.parametrize("seed", SEEDS[:2])
 def test_the_controller_designed_on_the_identified_plant_performs_like_the_true_ones(seed):
     plant, _, result = experiment(seed)

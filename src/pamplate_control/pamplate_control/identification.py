@@ -52,6 +52,8 @@ DELAY_BOUNDS = (0.0, 0.1)
 SETTLE = 0.5
 #: [rad] beyond this plate angle the linear model the fits assume is off (reference.yaml's limit).
 LINEAR_ANGLE = 0.1
+#: Fraction of the command intervals that may be gaps (longer than 1.5 periods) before a warning.
+MAX_LOST_COMMANDS = 0.01
 STARTS = [(tau, d) for tau in (0.02, 0.05, 0.12) for d in (0.0, 0.01, 0.02, 0.035)]
 
 
@@ -330,6 +332,11 @@ def identify_axis(
     warnings = () if peak <= LINEAR_ANGLE else (
         f"axis {name}: the plate reached {peak:.3f} rad, beyond the linear range ({LINEAR_ANGLE} rad) the fits "
         f"assume: lower excitation.amplitude, or set delay.command to a better guess, and repeat",)
+    steps = np.diff(rec.valve_t)
+    lost = int(np.count_nonzero(steps > 1.5 * np.median(steps)))
+    if lost > MAX_LOST_COMMANDS * len(steps):
+        warnings += (f"axis {name}: {lost} gaps in the recorded valve commands (a recorder that lost messages?): "
+                     f"the valve input between them is not known and the fit is not to be trusted",)
     return AxisIdentification(name, estimates, plate, ball_fit, warnings)
 
 
