@@ -16,6 +16,8 @@
       <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       <!-- as rmw_fastrtps for LOCALHOST: initial peers on the ports of 32 participants -->
       <maxInitialPeersRange>32</maxInitialPeersRange>
+      <!-- pamplate_runtime.dds.RECEIVE_BUFFER: the 208 KiB default lost datagrams under load -->
+      <receiveBufferSize>4194304</receiveBufferSize>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="pamplate_loopback" is_default_profile="true">

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Debian packages the test suite needs besides the Python venv: the AVR toolchain and
+# What the test suite needs besides the Python venv: a large enough UDP receive buffer, and
+# Debian packages: the AVR toolchain and
 # the Arduino core that tests/test_firmware_compile.py builds the firmware with, and
 # simavr's library that the firmware-in-the-loop harness (firmware/simavr) links.
 # Idempotent: does nothing when the tools are there; as root with apt-get it installs
@@ -8,6 +9,19 @@ set -euo pipefail
 
 packages=(make gcc-avr binutils-avr avr-libc arduino-core-avr gcc pkg-config simavr libsimavr-dev libsimavrparts1 libelf-dev)
 core=/usr/share/arduino/hardware/arduino/avr/cores/arduino/Arduino.h
+
+# The DDS receive buffer that config/fastdds_loopback.xml asks for (pamplate_runtime.dds):
+# the kernel caps it at net.core.rmem_max, and the stalled-recorder test needs all of it.
+receive_buffer=4194304
+if (( $(cat /proc/sys/net/core/rmem_max) < receive_buffer )); then
+  if [[ $(id -u) -eq 0 ]]; then
+    echo "pamplate: raising net.core.rmem_max to $receive_buffer B (DDS receive buffers)" >&2
+    sysctl -q -w net.core.rmem_max=$receive_buffer
+  else
+    echo "pamplate: the tests need: sudo sysctl -w net.core.rmem_max=$receive_buffer" >&2
+    exit 1
+  fi
+fi
 
 missing=()
 command -v make >/dev/null || missing+=(make)

@@ -25,6 +25,12 @@ BUILTIN_TRANSPORTS = "FASTDDS_BUILTIN_TRANSPORTS"
 #: ``default`` keeps Fast DDS's transports (shared memory included) for the nodes.
 OPT_OUT = "PAMPLATE_DDS_TRANSPORT"
 FAST_DDS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+#: [B] the UDP receive buffer that fastdds_loopback.xml asks for. With Linux's default
+#: (net.core.rmem_default, 208 KiB) a node descheduled for some tens of ms lost datagrams:
+#: the kernel's RcvbufErrors rose by 40-107 per 20 s lock-step demo run and the bag missed
+#: samples; with 4 MiB, 0 in the same runs. The kernel caps it at net.core.rmem_max.
+RECEIVE_BUFFER = 4 * 1024 * 1024
+RMEM_MAX = Path("/proc/sys/net/core/rmem_max")
 
 
 def udp_only(environ: Mapping[str, str], loopback_profile: Path) -> tuple[dict[str, str], str]:
@@ -48,3 +54,11 @@ def udp_only(environ: Mapping[str, str], loopback_profile: Path) -> tuple[dict[s
             return {}, f"DDS transports: {BUILTIN_TRANSPORTS}={environ[BUILTIN_TRANSPORTS]}"
         return {BUILTIN_TRANSPORTS: "UDPv4"}, f"DDS transports: UDP, no shared memory ({BUILTIN_TRANSPORTS}=UDPv4)"
     return {}, f"DDS transports: Fast DDS defaults ({RANGE}={discovery})"
+
+
+def receive_buffer_warning(rmem_max: int) -> str | None:
+    """What to tell the user when the kernel would cap the profile's receive buffer."""
+    if rmem_max >= RECEIVE_BUFFER:
+        return None
+    return (f"net.core.rmem_max is {rmem_max} B, below the {RECEIVE_BUFFER} B DDS receive buffer of "
+            f"fastdds_loopback.xml: a busy node may lose samples (sudo sysctl -w net.core.rmem_max={RECEIVE_BUFFER})")

@@ -48,7 +48,12 @@ def init_with_python_signals(args=None) -> None:
     changes, transports = dds.udp_only(os.environ, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
     os.environ.update(changes)  # read by rmw_fastrtps when rclpy.init creates the participant
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    rclpy.logging.get_logger("pamplate_runtime").info(transports)
+    logger = rclpy.logging.get_logger("pamplate_runtime")
+    logger.info(transports)
+    if dds.PROFILES[0] in changes:
+        warning = dds.receive_buffer_warning(int(dds.RMEM_MAX.read_text()))
+        if warning:
+            logger.warning(warning)
 
 
 def stop_requested() -> bool:
