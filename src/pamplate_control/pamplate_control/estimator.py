@@ -204,11 +204,10 @@ class KalmanEstimator:
         self._transition = lru_cache(maxsize=TABLE_SIZE)(self._compute_transition)
         self._noise = lru_cache(maxsize=TABLE_SIZE)(self._compute_noise)
         # Every sample age and every period up to max_age: no expm while running (one
-        # costs about a millisecond, the whole control period's budget).
+        # costs about a millisecond, the whole control period's budget). The tables are
+        # shared by every filter of the same model (a batch of loops on one design).
         max_steps = round(max_age / TIME_QUANTUM)
-        for steps in range(max_steps + 1):
-            self._transition(steps)
-            self._noise(steps)
+        self._tables = _tables(_Model(self._augmented, self._density), max_steps)
         # Each measurement's row on the state at every age: c Phi(-age), (steps, names, 12).
         self._names = {name: i for i, name in enumerate(self._c)}
         c = np.array(list(self._c.values()))
@@ -254,19 +253,15 @@ class KalmanEstimator:
 
     def _compute_transition(self, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Phi(dt), Gamma(dt) and Phi(-dt) for dt = steps * TIME_QUANTUM."""
-        n = self.size
-        both = expm(self._augmented * steps * TIME_QUANTUM)
-        phi, gamma = both[:n, :n], both[:n, n:]
-        return phi, gamma, np.linalg.inv(phi)
+        if steps < len(self._tables):
+            return self._tables[steps][0]
+        return _transition(self._augmented, self.size, steps)
 
     def _compute_noise(self, steps: int) -> np.ndarray:
         """Process covariance Qd(dt) (Van Loan) for dt = steps * TIME_QUANTUM."""
-        n = self.size
-        van_loan = np.zeros((2 * n, 2 * n))
-        van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -self.a, self._density, self.a.T
-        blocks = expm(van_loan * steps * TIME_QUANTUM)
-        q = self._transition(steps)[0] @ blocks[:n, n:]
-        return (q + q.T) / 2
+        if steps < len(self._tables):
+            return self._tables[steps][1]
+        return _noise(self._augmented, self._density, self.size, steps)
 
     def predict(self, dt: float, u: np.ndarray) -> None:
         """Propagate over ``dt`` [s] with the valve voltage off neutral ``u`` held (ZOH)."""
@@ -348,6 +343,52 @@ class KalmanEstimator:
         gain, prior, poles = control.dlqe(phi, np.eye(self.size), c, q, r)
         s = self._scale
         return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)
+
+
+class _Model:
+    """The scaled (augmented A B, process density) of a filter, hashable by value."""
+
+    def __init__(self, augmented: np.ndarray, density: np.ndarray):
+        self.augmented, self.density = augmented, density
+        self._key = (augmented.shape, augmented.tobytes(), density.tobytes())
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _Model) and self._key == other._key
+
+
+@lru_cache(maxsize=8)
+def _tables(model: _Model, max_steps: int) -> tuple[tuple[tuple, np.ndarray], ...]:
+    """(transition, noise) at every step up to ``max_steps``, read-only: shared by filters."""
+    n = model.density.shape[0]
+    tables = []
+    for steps in range(max_steps + 1):
+        transition = _transition(model.augmented, n, steps)
+        noise = _noise(model.augmented, model.density, n, steps, transition[0])
+        for array in (*transition, noise):
+            array.setflags(write=False)
+        tables.append((transition, noise))
+    return tuple(tables)
+
+
+def _transition(augmented: np.ndarray, n: int, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phi(dt), Gamma(dt) and Phi(-dt) for dt = steps * TIME_QUANTUM."""
+    both = expm(augmented * steps * TIME_QUANTUM)
+    phi, gamma = both[:n, :n], both[:n, n:]
+    return phi, gamma, np.linalg.inv(phi)
+
+
+def _noise(augmented: np.ndarray, density: np.ndarray, n: int, steps: int, phi: np.ndarray | None = None) -> np.ndarray:
+    """Process covariance Qd(dt) (Van Loan) for dt = steps * TIME_QUANTUM."""
+    a = augmented[:n, :n]
+    van_loan = np.zeros((2 * n, 2 * n))
+    van_loan[:n, :n], van_loan[:n, n:], van_loan[n:, n:] = -a, density, a.T
+    blocks = expm(van_loan * steps * TIME_QUANTUM)
+    phi = _transition(augmented, n, steps)[0] if phi is None else phi
+    q = phi @ blocks[:n, n:]
+    return (q + q.T) / 2
 
 
 def _steady_target(a: np.ndarray, b: np.ndarray, columns: np.ndarray) -> np.ndarray:
