@@ -6,13 +6,17 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
     python bench/bench_robustness.py                 # 200 plants (long: about 1 s per plant-second)
     python bench/bench_robustness.py --plants 8      # a quick look
     python bench/bench_robustness.py --no-effects    # parameters only (every one within +-20 %)
+    python bench/bench_robustness.py --design-params identified.yaml   # designed on an overlay
+    python bench/bench_robustness.py --controller old_controller.yaml  # another controller.yaml
 
 Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
 +-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
 delay with jitter, 0-5 ms sensor transport) runs the whole controller (run_rig:
 sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s circle.
-The controller is designed on the nominal plant.yaml with ``--design-delay`` as its
-command delay. Targets (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst
+The plants are drawn around the nominal plant.yaml; the controller (``--controller``,
+default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
+``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
+parameters) in their place, with ``--design-delay`` as its command delay. Targets (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst
 circle RMS <= 3 mm, steady-state error <= 0.5 mm. Tables are printed in Markdown.
 """
 
@@ -21,10 +25,11 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,13 +37,12 @@ from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
 from pamplate_control.control_loop import LoopDelays  # noqa: E402
 from pamplate_control.trajectories import Circle  # noqa: E402
-from pamplate_sim.plant import load_plant_params  # noqa: E402
+from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
 from pamplate_sim.randomize import sample_plants  # noqa: E402
 from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
 
 PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
 TOUCH, IMU = load_sensor_configs(ROOT / "config" / "simulator.yaml")
-CONTROLLER = load_controller_config(ROOT / "config" / "controller.yaml")
 SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 4.0, 10.0, 4.0
 BAND = 0.005  # [m] settled: within 5 mm from then on
 STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
@@ -48,10 +52,25 @@ def error(run) -> np.ndarray:
     return np.hypot(*np.moveaxis(run.states[:, :, [0, 2]] - run.references, -1, 0))
 
 
-def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None):
+def design_params(overlay: Path | None) -> PlantParams:
+    """The nominal plant.yaml with the ``plant:`` values of ``overlay`` (same format) in their place."""
+    if overlay is None:
+        return PARAMS
+    document = yaml.safe_load(overlay.read_text())
+    try:
+        values = document["/**"]["ros__parameters"]["plant"]
+    except (KeyError, TypeError):
+        raise SystemExit(f"{overlay}: expected '/**: ros__parameters: plant:' with plant parameters") from None
+    try:
+        return PlantParams.from_mapping({**asdict(PARAMS), **values})
+    except ValueError as error:
+        raise SystemExit(f"{overlay}: {error}") from None
+
+
+def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None, design=PARAMS):
     n = len(plants.params)
     return run_rig(
-        PARAMS,
+        design,
         config,
         TOUCH,
         IMU,
@@ -66,10 +85,10 @@ def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float
     )
 
 
-def measure(plants, effects: bool, config) -> dict[str, np.ndarray]:
+def measure(plants, effects: bool, config, design: PlantParams) -> dict[str, np.ndarray]:
     start = np.zeros(10)
     start[0] = 0.1
-    settle = run_plants(plants, effects, config, start, SETTLE_SECONDS)
+    settle = run_plants(plants, effects, config, start, SETTLE_SECONDS, design=design)
     e = error(settle)
     outside = e > BAND
     last_out = np.array([settle.t[np.flatnonzero(col)[-1]] if col.any() else 0.0 for col in outside.T])
@@ -77,7 +96,7 @@ def measure(plants, effects: bool, config) -> dict[str, np.ndarray]:
     circle = Circle(0.0, 0.0, 0.1, 10.0)
     on_circle = np.zeros(10)
     on_circle[[0, 2]], on_circle[[1, 3]] = circle.sample(0.0)[:2]
-    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle)
+    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle, design)
     ec = error(tracked)[tracked.t >= CIRCLE_FROM]
     stable = ~settle.left_plate & ~tracked.left_plate & (e[late].max(axis=0) < STABLE)
     return {
@@ -112,19 +131,24 @@ def main() -> None:
     parser.add_argument("--plants", type=int, default=200, help="randomised plants")
     parser.add_argument("--seed", type=int, default=15, help="sampler seed (the plants are reproducible)")
     parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay designed for")
+    parser.add_argument("--design-params", type=Path, help="plant.yaml-format overlay the controller is designed on")
+    parser.add_argument("--controller", type=Path, default=ROOT / "config" / "controller.yaml",
+                        help="controller.yaml to take the controller from")
     parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
     effects = not args.no_effects
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
-    for design in (0.0, args.design_delay):
-        config = replace(CONTROLLER, delay=LoopDelays(design, 0.0))
-        began = time.perf_counter()
-        m = measure(plants, effects, config)
-        seconds = time.perf_counter() - began
-        table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), "
-              f"designed for {design * 1e3:g} ms: {seconds:.0f} s wall", m)
+    config = replace(load_controller_config(args.controller), delay=LoopDelays(args.design_delay, 0.0))
+    design = design_params(args.design_params)
+    began = time.perf_counter()
+    m = measure(plants, effects, config, design)
+    seconds = time.perf_counter() - began
+    on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
+    table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
+          f"designed on {on} for {args.design_delay * 1e3:g} ms: {seconds:.0f} s wall, "
+          f"load average {os.getloadavg()[0]:.2f} at the end", m)
 
 
 if __name__ == "__main__":

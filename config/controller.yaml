@@ -21,7 +21,7 @@
       angle: 0.1                 # [rad] plate angle
       angular_rate: 2.0          # [rad/s] plate angular rate
       pressure_difference: 2.0e+5  # [Pa] muscle-pair pressure difference
-      voltage: 0.3               # [V] valve voltage off neutral
+      voltage: 0.2               # [V] valve voltage off neutral (0.3 lost a 2x loop-gain error at 20 ms)
     # Explicit weights instead of Bryson's rule (10 / 2 diagonal or 100 / 4 row-major values):
     # lqr:
     #   q: [400.0, 25.0, 400.0, 25.0, 400.0, 4.0, 400.0, 4.0, 1.0e-10, 1.0e-10]
@@ -60,13 +60,14 @@
       sensor: 0.0                # [s] how much stamps lag the sample instants (driver: 0)
     # Offset-free control (docs/control.md, "Offset-free control and delays"): constant
     # disturbances learnt per axis as random walks, compensated in the reference and the
-    # feedforward. All 0: off (the filter without them). Measured values that remove a
-    # 1 deg level offset: 0.1, 0.1, 0.03, 0.2 (they cost robustness to gain errors).
+    # feedforward. All 0: off (the filter without them). The valve offset's drift sets how
+    # fast its estimate follows: faster (0.1) made a 2x loop-gain error at 20 ms unstable
+    # (docs/control.md, "Robustness"); the large initial std still learns it in about 1 s.
     disturbance:
-      level_drift: 0.0           # [rad/sqrt(s)] plate-level offset (angle the ball rests at)
-      input_drift: 0.0           # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
-      initial_level: 0.0         # [rad] std at the first start
-      initial_input: 0.0         # [V] std at the first start
+      level_drift: 0.1           # [rad/sqrt(s)] plate-level offset (angle the ball rests at)
+      input_drift: 0.003         # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
+      initial_level: 0.03        # [rad] std at the first start (1.7 deg)
+      initial_input: 0.2         # [V] std at the first start
     # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
     # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
     # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.

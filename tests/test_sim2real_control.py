@@ -8,6 +8,7 @@ from pamplate_control.closed_loop import run_rig
 from pamplate_control.config import build_loop, load_controller_config
 from pamplate_control.control_loop import LoopDelays
 from pamplate_control.estimator import DisturbanceConfig
+from pamplate_control.robustness import closed_loop_matrix, spectral_radius
 from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import load_plant_params
 from pamplate_sim.sensors import load_sensor_configs
@@ -16,8 +17,8 @@ from ros_processes import CONFIG
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")
 CONTROLLER = load_controller_config(CONFIG / "controller.yaml")
-#: Offset-free control on (docs/control.md): off in controller.yaml by default.
-OFFSET_FREE = replace(CONTROLLER, disturbance=DisturbanceConfig(0.1, 0.1, 0.03, 0.2))
+#: The disturbance states off.
+WITHOUT_DISTURBANCES = replace(CONTROLLER, disturbance=DisturbanceConfig(0.0, 0.0, 0.0, 0.0))
 
 
 def start(x):
@@ -31,7 +32,7 @@ def error(run):
 
 
 def test_the_compensation_is_the_steady_state_of_the_disturbances():
-    estimator = build_loop(PARAMS, OFFSET_FREE).estimator
+    estimator = build_loop(PARAMS, CONTROLLER).estimator
     estimator._x[12:16] = np.array([0.01, -0.02, 0.3, -0.1]) / estimator._scale[12:16]
     shift, u_shift = estimator.compensation()
     # a level offset is held by tilting the plate back, a valve offset by its opposite
@@ -42,17 +43,18 @@ def test_the_compensation_is_the_steady_state_of_the_disturbances():
 
 def test_a_level_offset_and_a_torque_offset_leave_no_steady_state_error():
     # Plant 0: the plate 1 deg off level about both axes; plant 1: unequal muscles.
-    # The same test with the disturbances off (controller.yaml) fails.
+    # With the disturbances off the balls stay about 20 mm off (measured).
     level = np.deg2rad(1.0)
     effects = PlantEffects(level_offset=[[level, 0.0], [-level, 0.0]], torque_offset=[[0.0, 0.3], [0.0, -0.2]])
-    run = run_rig(PARAMS, OFFSET_FREE, TOUCH, IMU, [start(0.05), start(0.05)], 5.0, seed=1, effects=effects)
+    run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [start(0.05), start(0.05)], 5.0, seed=1, effects=effects)
     assert not run.left_plate.any()
     settled = error(run)[run.t >= 3.0]
     assert settled.mean(axis=0).max() < 0.0005, settled.mean(axis=0)
 
 
-def test_disturbances_all_zero_are_off_and_a_partial_set_is_refused():
-    assert build_loop(PARAMS, CONTROLLER).estimator.size == 12
+def test_disturbances_are_on_by_default_all_zero_are_off_and_a_partial_set_is_refused():
+    assert build_loop(PARAMS, CONTROLLER).estimator.size == 16
+    assert build_loop(PARAMS, WITHOUT_DISTURBANCES).estimator.size == 12
     with pytest.raises(ValueError, match="all positive"):
         DisturbanceConfig(0.1, 0.0, 0.03, 0.2)
 
@@ -65,3 +67,37 @@ def test_forty_milliseconds_of_command_delay_designed_for():
     # The same delay not designed for loses the ball.
     blind = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [start(0.1)], 4.0, seed=2, command_delay=0.04)
     assert blind.left_plate.all() or error(blind)[blind.t >= 2.5].max() > 0.02
+
+
+@pytest.mark.parametrize("periods", [0, 4])
+def test_the_linear_closed_loop_without_model_error_has_the_separated_poles(periods):
+    """Exact model, delay designed for: the LQR's poles, the stationary filter's, and zeros
+    for the commands in flight (the predictor cancels the delay)."""
+    period = CONTROLLER.period
+    loop = build_loop(PARAMS, replace(CONTROLLER, delay=LoopDelays(periods * period, 0.0)))
+    poles = np.linalg.eigvals(closed_loop_matrix(loop, periods * period))
+    filter_poles = loop.estimator.steady_state(period, tuple(loop.estimator.rows))[2]
+    expected = np.concatenate([loop.design.closed_loop_poles, filter_poles, np.zeros(2 * max(periods, 1))])
+    assert poles.size == expected.size
+    for pole in expected:  # each expected pole is one of the loop's (defective zeros are sensitive)
+        assert np.abs(poles - pole).min() < (1e-3 if pole == 0 else 1e-6), pole
+
+
+def test_twenty_milliseconds_designed_for_survive_a_twofold_loop_gain_error():
+    loop = build_loop(PARAMS, replace(CONTROLLER, delay=LoopDelays(0.02, 0.0)))
+    radii = {k: spectral_radius(loop, 0.02, k) for k in (0.5, 0.7, 1.0, 1.4, 2.0)}
+    assert max(radii.values()) < 1.0, radii
+    # The same linear loop with the earlier design (bryson.voltage 0.3, input drift 0.1 V/sqrt(s)): unstable at x2.
+    earlier = replace(CONTROLLER, bryson=replace(CONTROLLER.bryson, voltage=0.3),
+                      disturbance=replace(CONTROLLER.disturbance, input_drift=0.1))
+    assert spectral_radius(build_loop(PARAMS, replace(earlier, delay=LoopDelays(0.02, 0.0))), 0.02, 2.0) > 1.0
+
+
+@pytest.mark.timeout(900)
+def test_twenty_milliseconds_and_a_twofold_valve_gain_error_on_the_nonlinear_plant():
+    designed = replace(CONTROLLER, delay=LoopDelays(0.02, 0.0))
+    plants = [replace(PARAMS, valve_gain=PARAMS.valve_gain * k) for k in (2.0, 0.5)]
+    run = run_rig(PARAMS, designed, TOUCH, IMU, [start(0.1)] * 2, 5.0, seed=3, plant_params=plants,
+                  command_delay=0.02)
+    assert not run.left_plate.any()
+    assert error(run)[run.t >= 4.0].max() < 0.005, error(run)[run.t >= 4.0].max(axis=0)
