@@ -142,12 +142,12 @@ def main() -> None:
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
     config = replace(load_controller_config(args.controller), delay=LoopDelays(args.design_delay, 0.0))
     design = design_params(args.design_params)
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     m = measure(plants, effects, config, design)
-    seconds = time.perf_counter() - began
+    seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"designed on {on} for {args.design_delay * 1e3:g} ms: {seconds:.0f} s wall, "
+          f"designed on {on} for {args.design_delay * 1e3:g} ms: {seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
 
 

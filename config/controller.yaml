@@ -14,7 +14,8 @@
     law: lqr                     # lqr | mpc (switchable at run time: ros2 param set /controller law mpc)
     # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are
     # strong (1 V off neutral is 2.2 MPa/s of pressure slew), so a small voltage budget
-    # keeps the plate loop near 30 rad/s: fast enough, quiet, and tolerant of delays.
+    # keeps the plate loop near 20-27 rad/s: fast enough, quiet, tolerant of delays and of a
+    # 2x loop-gain error at 20 ms (docs/control.md, "Robustness to gain errors and delay").
     bryson:
       position: 0.04             # [m] ball position error
       velocity: 0.2              # [m/s] ball velocity error
