@@ -16,8 +16,9 @@ sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s ci
 The plants are drawn around the nominal plant.yaml; the controller (``--controller``,
 default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
 ``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
-parameters) in their place, with ``--design-delay`` as its command delay. Targets (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst
-circle RMS <= 3 mm, steady-state error <= 0.5 mm. Tables are printed in Markdown.
+parameters) in their place, with ``--design-delay`` as its command delay. Targets
+(issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
+steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
 
 from __future__ import annotations
