@@ -164,7 +164,7 @@ def test_a_jumped_position_is_returned_and_nothing_is_fused():
     np.testing.assert_array_equal(kf.p, p)
     # Within the absolute limit it is fused, however many sigmas off it is.
     assert kf.update(samples, [(T, np.zeros(2))], gate=(0.06, 10.0)) == []
-    assert kf.x[0] > 0.01
+    assert kf.x[0] - x[0] > 0.01  # moved towards the sample (17 mm of the 58 mm innovation, measured)
 
 
 def test_a_sample_older_than_max_age_is_refused():
