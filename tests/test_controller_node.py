@@ -39,7 +39,8 @@ def test_accepted_change_recomputes_the_gains(node):
     (result,) = node.set_parameters([Parameter("bryson.position", value=0.02)])
     assert result.successful, result.reason
     assert np.abs(node.loop.design.gain[0, 0]) > 1.2 * np.abs(gain[0, 0])  # tighter position weight
-    (result,) = node.set_parameters([Parameter("lqr.r", value=[100.0, 100.0])])
+    # R = 400 (0.05 V): 16x the default's 25, which outweighs the 4x position weight
+    (result,) = node.set_parameters([Parameter("lqr.r", value=[400.0, 400.0])])
     assert result.successful, result.reason
     assert np.abs(node.loop.design.gain).max() < np.abs(gain).max()
 
