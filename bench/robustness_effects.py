@@ -1,0 +1,60 @@
+#!/usr/bin/env python3
+"""Which plant effect the controller does not survive: each effect of pamplate_sim.randomize's
+REALISTIC ranges alone, at the top of its range, on the nominal plant (one batch run).
+
+    python bench/robustness_effects.py [--design-delay 0.0125]
+
+One plant per effect (the muscle spring is muscle_length and mean_pressure together), all
+from 10 cm off centre for 4 s with the controller of config/controller.yaml designed for
+``--design-delay`` and that much command delay. Prints a Markdown table: mean and peak
+error over the last second, the peak plate angle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from dataclasses import fields, replace
+
+import numpy as np
+from bench_robustness import IMU, PARAMS, ROOT, TOUCH, error
+from pamplate_control.closed_loop import run_rig
+from pamplate_control.config import load_controller_config
+from pamplate_control.control_loop import LoopDelays
+from pamplate_sim.effects import PlantEffects
+from pamplate_sim.randomize import REALISTIC
+
+SPRING = ("muscle_length", "mean_pressure")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay, designed for")
+    args = parser.parse_args()
+    groups = [(name,) for name in REALISTIC if name not in SPRING] + [SPRING]
+    n = len(groups)
+    defaults = {f.name: float(f.default) for f in fields(PlantEffects)}
+    values = {name: np.full((2, n), defaults[name]) for name in REALISTIC}
+    for i, group in enumerate(groups):
+        for name in group:
+            values[name][:, i] = REALISTIC[name][1]
+    config = replace(load_controller_config(ROOT / "config" / "controller.yaml"),
+                     delay=LoopDelays(args.design_delay, 0.0))
+    start = np.zeros((n, 10))
+    start[:, 0] = 0.1
+    began = time.perf_counter()
+    run = run_rig(PARAMS, config, TOUCH, IMU, start, 4.0, seed=1, effects=PlantEffects(**values),
+                  command_delay=args.design_delay)
+    e, late = error(run), run.t >= 3.0
+    print(f"{time.perf_counter() - began:.0f} s wall, load average {os.getloadavg()[0]:.2f}\n")
+    print("| effect (top of its range) | left the plate | last second: mean / max error | peak plate angle |")
+    print("| --- | --- | --- | --- |")
+    for i, group in enumerate(groups):
+        level = ", ".join(f"{name} {REALISTIC[name][1]:g}" for name in group)
+        print(f"| {level} | {'yes' if run.left_plate[i] else 'no'} | {e[late, i].mean() * 1e3:.2f} / "
+              f"{e[late, i].max() * 1e3:.2f} mm | {np.abs(run.states[:, i, [4, 6]]).max():.3f} rad |")
+
+
+if __name__ == "__main__":
+    main()
