@@ -193,3 +193,14 @@ def test_a_restart_keeps_the_gyro_bias_learnt():
     np.testing.assert_allclose(np.diag(kf.p)[10:], variance)
     np.testing.assert_array_equal(kf.x, np.zeros(10))
     np.testing.assert_allclose(kf.p[:10, :10], CONFIG_DEFAULT.initial_covariance()[:10, :10])
+
+
+def test_filters_of_one_model_share_read_only_tables():
+    """A batch of loops on one design builds its discretizations once (they took 90 % of a
+    4-plant benchmark run); shared, they must not be writable."""
+    first, second = estimator(), estimator()
+    assert first._tables is second._tables
+    first.predict(T, np.ones(2))
+    np.testing.assert_array_equal(second.x, np.zeros(10))
+    with pytest.raises(ValueError, match="read-only"):
+        first._transition(round(T / 1e-4))[0][0, 0] = 2.0
