@@ -164,7 +164,7 @@ def test_a_jumped_position_is_returned_and_nothing_is_fused():
     np.testing.assert_array_equal(kf.p, p)
     # Within the absolute limit it is fused, however many sigmas off it is.
     assert kf.update(samples, [(T, np.zeros(2))], gate=(0.06, 10.0)) == []
-    assert kf.x[0] > 0.01
+    assert kf.x[0] - x[0] > 0.01  # moved towards the sample (17 mm of the 58 mm innovation, measured)
 
 
 def test_a_sample_older_than_max_age_is_refused():
@@ -193,3 +193,14 @@ def test_a_restart_keeps_the_gyro_bias_learnt():
     np.testing.assert_allclose(np.diag(kf.p)[10:], variance)
     np.testing.assert_array_equal(kf.x, np.zeros(10))
     np.testing.assert_allclose(kf.p[:10, :10], CONFIG_DEFAULT.initial_covariance()[:10, :10])
+
+
+def test_filters_of_one_model_share_read_only_tables():
+    """A batch of loops on one design builds its discretizations once (they took 90 % of a
+    4-plant benchmark run); shared, they must not be writable."""
+    first, second = estimator(), estimator()
+    assert first._tables is second._tables
+    first.predict(T, np.ones(2))
+    np.testing.assert_array_equal(second.x, np.zeros(10))
+    with pytest.raises(ValueError, match="read-only"):
+        first._transition(round(T / 1e-4))[0][0, 0] = 2.0
