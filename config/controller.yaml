@@ -69,13 +69,13 @@
       input_drift: 0.003         # [V/sqrt(s)] input-equivalent valve offset (unequal muscles)
       initial_level: 0.03        # [rad] std at the first start (1.7 deg)
       initial_input: 0.2         # [V] std at the first start
-    # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
-    # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
-    # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
     excitation:                  # identification input (docs/identification.md); off at amplitude 0
       amplitude: 0.0             # [V] PRBS of +- this added to the law's command, per axis
       bit_period: 0.02           # [s] each bit held this long (4 control periods)
       start: 1.0                 # [s] after the loop went active
+    # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
+    # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
+    # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
     mpc:
       horizon: 30                # [periods] 0.15 s at 200 Hz; the LQR's cost-to-go beyond
       max_angle: 0.095           # [rad] plate angle (soft); 5 % under the 0.1 rad of reference.yaml for the model error
