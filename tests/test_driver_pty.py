@@ -132,13 +132,16 @@ def test_sensor_topics_come_at_200_hz_calibrated_and_stamped(rig):
 
 def test_valve_commands_arrive_scaled_and_clamped_and_bad_ones_are_refused(rig):
     arduino, probe, driver, log = rig
+    def last_sent():  # the probe's newest command as the board got it (a neutral may follow it
+        # when the test process was held up longer than host_timeout)
+        assert wait_for(lambda: any(c.sequence == probe.sequence for c in arduino.received), 5.0,
+                        spin=probe.spin_for)
+        return next(c for c in reversed(arduino.received) if c.sequence == probe.sequence)
+
     probe.command_for(0.2, 6.5, 3.25)
-    probe.spin_for(0.02)
-    last = arduino.received[-1]
-    assert (last.valve_x, last.valve_y, last.sequence) == (6.5, 3.25, probe.sequence)
+    assert (last_sent().valve_x, last_sent().valve_y) == (6.5, 3.25)
     probe.command_for(0.1, 12.0, -1.0)
-    probe.spin_for(0.02)
-    assert (arduino.received[-1].valve_x, arduino.received[-1].valve_y) == (10.0, 0.0)
+    assert (last_sent().valve_x, last_sent().valve_y) == (10.0, 0.0)
     count = len(arduino.received)
     refused = [probe.command(math.nan, 5.0), probe.command(5.0, math.inf), probe.command(6.0, 6.0, age=1.0)]
     probe.spin_for(0.2)

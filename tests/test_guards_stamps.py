@@ -215,7 +215,8 @@ def test_a_future_stamped_reference_with_a_velocity_is_refused():
     feed = active_feed()
     feed.loop.reference(feed.t + 10.0, reference(0.05, 0.0, 1.0))
     command = feed.run(1.0)[-1]
-    assert command.reference_state[0] == 0.0 and command.reference_state[1] == 0.0  # still the centre
+    # Still the centre (within what the offset-free estimate shifts it by, < 1 um here).
+    assert abs(command.reference_state[0]) < 1e-6 and abs(command.reference_state[1]) < 1e-6
     assert feed.loop.refusals["reference"].counts == {stamps.FUTURE: 1}
 
 

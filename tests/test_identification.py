@@ -132,9 +132,11 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed):
 
 def test_an_experiment_beyond_the_linear_range_is_flagged():
     """Plant 2 (loop gain +75 % on x, 18 ms delay) under the nominal controller with a 10 ms guess
-    swings the plate past 0.1 rad: the identification says so instead of passing it off."""
+    and three times the excitation swings the plate past 0.1 rad: the identification says so
+    instead of passing it off. (The 0.1 V experiment stayed within 0.076 rad once the gains
+    were designed for robustness to delay and gain error, bryson.voltage 0.2 V.)"""
     plant = random_plant(2)
-    recorded = excited_run(plant, 5.0, seed=2)
+    recorded = excited_run(plant, 5.0, seed=2, excitation=replace(EXCITATION, amplitude=0.3))
     result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
     assert np.abs(recorded.run.states[:, 0, 4]).max() > 0.1
     assert any("linear range" in w for w in result["x"].warnings)

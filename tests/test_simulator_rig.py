@@ -48,6 +48,15 @@ def test_samples_on_the_sensor_clocks(rig):
     assert rig.time == pytest.approx(1.0)
 
 
+def test_real_time_slips_by_whole_periods_of_both_sensor_clocks(params, config):
+    touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
+    rig = SimulatedRig(params, replace(touch, rate=100.0), replace(imu, rate=250.0), config, np.random.default_rng(0))
+    assert rig.sample_grid == pytest.approx(0.020)  # 10 ms and 4 ms repeat together every 20 ms
+    assert SimulatedRig(params, touch, imu, config, np.random.default_rng(0)).sample_grid == pytest.approx(0.005)
+    odd = SimulatedRig(params, replace(touch, rate=99.9), replace(imu, rate=250.0), config, np.random.default_rng(0))
+    assert odd.sample_grid == 0.0  # no common period within 1 s: the slip is not rounded
+
+
 def test_x_and_y_are_read_at_their_own_instants(rig, params):
     rig.place_ball(0.0, -0.1, 0.0, 1.0)  # rolling along +y at 1 m/s
     samples = rig.advance_to(0.1)

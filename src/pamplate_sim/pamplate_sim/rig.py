@@ -323,6 +323,13 @@ class SimulatedRig:
         self.plant.set_state(state, which=0)
         return None
 
+    @property
+    def sample_grid(self) -> float:
+        """[s] the shortest time after which both sensors' sample instants repeat, 0 if over 1 s:
+        real time may slip by a multiple of it and every stamp stays on its sensor's grid."""
+        grid = math.lcm(*(round(1e9 / rate) for rate in (self.touchscreen.config.rate, self.imu.config.rate)))
+        return grid * 1e-9 if grid <= 10**9 else 0.0
+
     def place_ball(self, x: float, y: float, vx: float, vy: float) -> str | None:
         """Level, neutral plate at rest with the ball at (x, y) moving at (vx, vy)."""
         values = np.array([x, y, vx, vy], dtype=float)

@@ -15,6 +15,7 @@ run and notices a controller that does not answer.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -132,6 +133,9 @@ class SimulatorNode(Node):
         target = (now - self._wall_start) * self.config.real_time_factor
         behind = target - self.rig.time - MAX_CATCH_UP
         if behind > 0 and self._paused_since is None:  # real time slips instead, as in a pause
+            grid = self.rig.sample_grid  # by whole sample periods: a slip of 11.5 ms put the
+            if grid > 0:  # 4 ms IMU stamps 4.29 periods apart (test_configured_rates, idle CI run)
+                behind = math.ceil(behind / grid) * grid
             self._stand_still(behind / self.config.real_time_factor)
             self._slipped += behind
             target -= behind
