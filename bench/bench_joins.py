@@ -12,7 +12,9 @@ Each run is made from a fresh process: Fast DDS keeps the transports of a proces
 first participant, and a monitor on shared memory saw 0.67 s gaps of its own.
 A sensor gap that the controller's ticks share (both real-time processes stalled at
 once) is the machine withholding the CPUs from the real-time threads; one they do not
-share lies between the simulator's publish and the monitor (docs/control.md).
+share lies between the simulator's publish and the monitor (docs/control.md). A gap
+in which every CPU's steal time (``/proc/stat``) grew by half the gap or more was the
+hypervisor running another guest: this VM had no CPU to run anything on.
 Target: 100 joins in 60 s, no sensor gap over 20 ms, no fail-safe.
 
 Run:  source scripts/env.sh && python bench/bench_joins.py [--joins 100 --seconds 60 --repeat 3]
@@ -41,14 +43,14 @@ LIMIT = 0.02
 
 def row(transport: str, number: int, run) -> list[str]:
     gaps = np.concatenate([run.gaps("touchscreen"), run.gaps("imu")])
-    found, shared = run.long_gaps(LIMIT)
+    found, shared, stolen = run.long_gaps(LIMIT)
     load = os.getloadavg()[0]
     return [
         f"{transport} #{number}",
         f"{run.joins} ({run.answered} answered)",
         f"{gaps.max() * 1e3:.1f} ms",
         f"{np.percentile(gaps, 99) * 1e3:.1f} ms",
-        f"{found} ({shared})",
+        f"{found} ({shared}, {stolen})",
         f"{run.publish_blocked_max * 1e3:.1f} ms",
         str(run.failsafes),
         "yes" if run.ball_left else "no",
@@ -70,7 +72,7 @@ def main() -> None:
         "joins",
         "sensor max gap",
         "sensor p99 gap",
-        "gaps > 20 ms (shared by the controller's ticks)",
+        "gaps > 20 ms (shared by the controller's ticks, stolen by the hypervisor)",
         "sim publish blocked max",
         "fail-safes",
         "ball left",

@@ -46,6 +46,7 @@ class JoinRun:
     ticks: list = field(default_factory=list)  # controller status: (arrival, stamp of its tick)
     modes: list = field(default_factory=list)  # controller mode per status message
     sim_values: list = field(default_factory=list)  # the simulator's diagnostics values, one dict a message
+    steal: list = field(default_factory=list)  # (wall time, steal time [s] of each CPU) every few ms
 
     @property
     def failsafes(self) -> int:
@@ -56,17 +57,19 @@ class JoinRun:
         """[s] time between consecutive arrivals."""
         return np.diff(_column(self.touch if which == "touchscreen" else self.imu, 0))
 
-    def long_gaps(self, limit: float) -> tuple[int, int]:
-        """Sensor gaps (touchscreen and imu) longer than ``limit``: how many, and how
-        many of them the controller's ticks share (:func:`shared_with_ticks`)."""
+    def long_gaps(self, limit: float) -> tuple[int, int, int]:
+        """Sensor gaps (touchscreen and imu) longer than ``limit``: how many, how many of
+        them the controller's ticks share (:func:`shared_with_ticks`), and in how many
+        the hypervisor took at least half the gap from every CPU (:func:`stolen_during`)."""
         ticks = _column(self.ticks, 1)
-        found = shared = 0
+        found = shared = stolen = 0
         for samples in (self.touch, self.imu):
             arrivals = _column(samples, 0)
             for before, after in gap_intervals(arrivals, limit):
                 found += 1
                 shared += shared_with_ticks(before, after, ticks, limit)
-        return found, shared
+                stolen += stolen_during(self.steal, before, after) >= 0.5 * (after - before)
+        return found, shared, stolen
 
     @property
     def publish_blocked_max(self) -> float:
@@ -97,6 +100,33 @@ def shared_with_ticks(start: float, end: float, tick_stamps: np.ndarray, limit: 
     between the simulator's publish and the monitor (the simulator alone, DDS, or the
     monitor)."""
     return any(a < end and b > start for a, b in gap_intervals(tick_stamps, limit))
+
+
+def stolen_per_cpu(stat: str) -> tuple[float, ...]:
+    """[s] steal time of each CPU since boot from the text of ``/proc/stat``: time the
+    hypervisor ran something else while this VM's CPU had work (USER_HZ resolution, 10 ms)."""
+    per_tick = 1.0 / os.sysconf("SC_CLK_TCK")
+    rows = (line.split() for line in stat.splitlines() if line.startswith("cpu") and line[3].isdigit())
+    return tuple(int(row[8]) * per_tick for row in rows)
+
+
+def stolen_during(samples: list, start: float, end: float) -> float:
+    """[s] the least steal time any CPU had from the last sample at or before ``start``
+    to the first at or after ``end`` (``samples``: (time, :func:`stolen_per_cpu`)).
+    A gap that every CPU lost to the hypervisor is the VM's, not the graph's."""
+    times = np.asarray([t for t, _ in samples])
+    first = np.searchsorted(times, start, side="right") - 1
+    last = np.searchsorted(times, end, side="left")
+    if first < 0 or last >= len(samples):
+        return 0.0
+    return min(np.subtract(samples[last][1], samples[first][1]))
+
+
+def _sample_steal(into: list, done: threading.Event, period: float = 0.005) -> None:
+    stat = Path("/proc/stat")
+    while not done.is_set():
+        into.append((time.time(), stolen_per_cpu(stat.read_text())))
+        time.sleep(period)
 
 
 def on_shared_memory() -> bool:
@@ -205,6 +235,8 @@ def run_with_joins(
     done = threading.Event()
     spinner = threading.Thread(target=lambda: _spin(executor, done), daemon=True)
     spinner.start()
+    sampler = threading.Thread(target=_sample_steal, args=(run.steal, done), daemon=True)
+    sampler.start()
     if realtime_monitor:
         with contextlib.suppress(PermissionError):
             for thread in os.listdir("/proc/self/task"):
@@ -232,6 +264,7 @@ def run_with_joins(
             p.kill()
         done.set()
         spinner.join()
+        sampler.join()
         node.destroy_node()
         rclpy.shutdown(context=context)
         codes = [stop(p) for p in nodes]

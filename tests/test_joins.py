@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from joins import gap_intervals, run_fresh, shared_with_ticks
+from joins import gap_intervals, run_fresh, shared_with_ticks, stolen_during, stolen_per_cpu
 from pamplate_runtime.blocking import BlockedTime
 from ros_processes import isolated_env
 
@@ -177,3 +177,13 @@ def test_a_run_cut_short_stops_its_nodes(tmp_path):
     for pid in left:  # no strays, whatever the outcome
         os.kill(pid, 9)
     assert left == []
+
+
+def test_a_gap_is_the_hypervisors_only_when_every_cpu_lost_the_time():
+    per_tick = 1.0 / os.sysconf("SC_CLK_TCK")
+    stat = "cpu  9 0 9 9 9 0 9 7 0 0\ncpu0 1 0 1 1 1 0 1 3 0 0\ncpu1 1 0 1 1 1 0 1 4 0 0\nintr 5\n"
+    assert stolen_per_cpu(stat) == pytest.approx((3 * per_tick, 4 * per_tick))
+    samples = [(0.00, (0.0, 0.0)), (0.01, (0.0, 0.0)), (0.05, (0.04, 0.01)), (0.06, (0.04, 0.05))]
+    assert stolen_during(samples, 0.012, 0.058) == pytest.approx(0.04)  # 0.01 .. 0.06
+    assert stolen_during(samples, 0.012, 0.045) == pytest.approx(0.01)  # cpu1 ran on
+    assert stolen_during(samples, 0.05, 0.08) == 0.0  # no sample after: not known
