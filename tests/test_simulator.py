@@ -9,18 +9,27 @@ import numpy as np
 import pamplate_topics as topics
 import pytest
 import rclpy
+from joins import gap_intervals
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile
 from ros_processes import isolated_env, next_domain, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
+
+#: Samples a probe that judges every sample holds per topic: minutes of them.
+SAMPLES_HELD = 10_000
 
 
 class Probe:
     """An rclpy node on the simulator's domain that records everything it publishes."""
 
-    def __init__(self, domain: int):
+    def __init__(self, domain: int, depth: int | None = None):
+        """``depth``: of every subscription's history instead of its topic's (a probe the load
+        keeps off the CPUs then takes the samples late, not never: with the sensor QoS's
+        depth 5 it lost 3 of 4 samples at load 14, the SCHED_FIFO simulator none)."""
+        self.domain = domain
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("simulator_test_probe", context=self.context)
@@ -34,9 +43,10 @@ class Probe:
             ("diag", topics.DIAGNOSTICS),
             ("clock", topics.CLOCK),
         ):
+            qos = topic.qos if depth is None else QoSProfile(
+                depth=depth, reliability=topic.qos.reliability, durability=topic.qos.durability)
             self.node.create_subscription(
-                topic.type, topic.name, lambda msg, key=key: self.received[key].append((time.monotonic(), msg)),
-                topic.qos,
+                topic.type, topic.name, lambda msg, key=key: self.received[key].append((time.monotonic(), msg)), qos
             )
         self.command_pub = self.node.create_publisher(
             topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, topics.VALVE_COMMAND.qos
@@ -50,6 +60,16 @@ class Probe:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.005)
+
+    def spin_for_stamps(self, seconds: float, *keys: str, timeout: float = 60.0) -> None:
+        """Spin until the messages of every one of ``keys`` received span ``seconds`` of
+        stamps: at load the probe takes them later than they were sent."""
+
+        def spanned(key: str) -> bool:
+            got = self.received[key]
+            return len(got) > 1 and stamp(got[-1][1].header.stamp) - stamp(got[0][1].header.stamp) >= seconds
+
+        assert wait_for(lambda: all(map(spanned, keys)), timeout, spin=self.spin), f"not {seconds} s of {keys}"
 
     def call(self, name: str, **fields):
         client = self.clients[name]
@@ -96,6 +116,19 @@ def assert_on_clock(stamps, period: float) -> None:
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-3)
 
 
+def missing_samples(stamps, period: float, other, other_period: float) -> int:
+    """Samples missing from ``stamps`` (on a ``period`` grid) in gaps that the other
+    sensor's stamps do not share: real time slips by whole periods of both sensor clocks
+    at once (the simulator fell behind), a dropped sample is missing from one."""
+    steps = np.round(np.diff(stamps) / period).astype(int)
+    other_gaps = gap_intervals(np.asarray(other), 1.5 * other_period)
+    return sum(
+        int(steps[i]) - 1
+        for i in np.nonzero(steps > 1)[0]
+        if not any(a < stamps[i + 1] and b > stamps[i] for a, b in other_gaps)
+    )
+
+
 def start_simulator(tmp_path, *parameters: str, name: str = "simulator"):
     domain = next_domain()
     args = ["--ros-args", *[item for p in parameters for item in ("-p", p)]] if parameters else []
@@ -118,21 +151,27 @@ def sim(tmp_path_factory):
 
 
 def test_publishes_the_drivers_topics_at_the_configured_rates(sim):
-    probe, process, log = sim
-    probe.clear()
-    probe.spin(2.0)
+    sim_probe, process, log = sim
+    probe = Probe(sim_probe.domain, depth=SAMPLES_HELD)
+    try:
+        probe.spin_for_stamps(2.0, "touch", "imu", "state")
+        assert wait_for(lambda: probe.received["diag"], 30, spin=probe.spin)
+    finally:
+        probe.close()
     touches = [m for _, m in probe.received["touch"]]
     imus = [m for _, m in probe.received["imu"]]
     states = [m for _, m in probe.received["state"]]
     # The rates are in the stamps (the sensor clocks: 200 Hz, Y 1 ms after X) and in the
-    # simulator's own diagnostics. Arrival is best effort to a probe that shares two
-    # cores with other test suites (load averages of 6 seen), so only a loose bound.
-    counts = (len(touches), len(imus), len(states))
-    assert min(counts) >= 100 and max(counts) <= 440, f"{counts}\n{log.read_text()}"
-    assert_on_clock([stamp(m.header.stamp) for m in imus], 5e-3)
-    assert_on_clock([stamp(m.x_stamp) for m in touches], 5e-3)
+    # simulator's own diagnostics; every sample of the stamps' span arrived but those a
+    # slip of real time skipped.
+    imu_stamps, touch_stamps = [stamp(m.header.stamp) for m in imus], [stamp(m.x_stamp) for m in touches]
+    assert_on_clock(imu_stamps, 5e-3)
+    assert_on_clock(touch_stamps, 5e-3)
+    missing = (missing_samples(touch_stamps, 5e-3, imu_stamps, 5e-3),
+               missing_samples(imu_stamps, 5e-3, touch_stamps, 5e-3))
+    assert missing == (0, 0), f"{missing} of {len(touches)}, {len(imus)}"
     assert all(stamp(m.y_stamp) - stamp(m.x_stamp) == pytest.approx(1e-3, abs=2e-6) for m in touches)
-    assert abs(stamp(touches[-1].header.stamp) - time.time()) < 0.5  # wall-clock stamps
+    assert 0 < time.time() - stamp(touches[-1].header.stamp) < 60  # wall-clock stamps (taken late at load)
     touch = touches[-1]
     assert touch.touching and abs(touch.x) < 2e-3 and abs(touch.y) < 2e-3 and touch.header.frame_id == "plate"
     imu = imus[-1]
@@ -252,20 +291,21 @@ def test_configured_rates_are_the_published_rates(tmp_path):
     domain, process, log = start_simulator(
         tmp_path, "touchscreen.rate:=100.0", "touchscreen.x_to_y_delay:=0.002", "imu.rate:=250.0"
     )
-    probe = Probe(domain)
+    probe = Probe(domain, depth=SAMPLES_HELD)
     try:
         assert wait_for(lambda: len(probe.received["imu"]) > 10, 30, spin=probe.spin), log.read_text()
         probe.clear()
-        probe.spin(1.5)
+        probe.spin_for_stamps(1.5, "touch", "imu")
         touch_stamps = [stamp(m.x_stamp) for _, m in probe.received["touch"]]
         imu_stamps = [stamp(m.header.stamp) for _, m in probe.received["imu"]]
         assert_on_clock(touch_stamps, 0.010)
         assert_on_clock(imu_stamps, 0.004)
         assert all(stamp(m.y_stamp) - stamp(m.x_stamp) == pytest.approx(2e-3, abs=2e-6)
                    for _, m in probe.received["touch"])
-        # Arrivals: best effort on a shared, loaded machine; the stamps above are the clocks.
-        counts = (len(touch_stamps), len(imu_stamps))
-        assert 0.25 * 150 <= counts[0] <= 1.1 * 150 and 0.25 * 375 <= counts[1] <= 1.1 * 375, counts
+        # Every sample of the stamps' span arrived but those a slip of real time skipped.
+        missing = (missing_samples(touch_stamps, 0.010, imu_stamps, 0.004),
+                   missing_samples(imu_stamps, 0.004, touch_stamps, 0.010))
+        assert missing == (0, 0), f"{missing} of {len(touch_stamps)}, {len(imu_stamps)}"
     finally:
         probe.close()
         assert stop(process) == 0, log.read_text()
