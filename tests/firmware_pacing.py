@@ -122,7 +122,7 @@ class Pacing:
             self.controller.seen(t)
         elif what == REFERENCE:
             self.references_late += 1
-            self.reference.seen(t)
+            self.reference.give_up(t)
         else:
             self.deliveries_late += 1
             self._pending.clear()

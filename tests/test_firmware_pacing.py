@@ -73,6 +73,24 @@ def test_a_set_point_due_is_waited_for():
     assert pacing.limit(REFERENCE) < pacing.limit(CONTROLLER)
 
 
+def test_a_period_learnt_from_a_double_fire_is_unlearnt_by_the_next_set_points():
+    pacing = Pacing(timeout=10.0)
+    pacing.reference_published(1.545)  # the timer fired at two ticks in a row at start-up,
+    pacing.reference_published(1.550)  # then every 10 ms (the trace of the 0.09 x real-time run)
+    assert pacing.blocked(1.555) == REFERENCE
+    pacing.give_up(REFERENCE, 1.555)
+    late = 1
+    for tick in range(312, 360):  # t = 1.560 ... 1.795 s in 5 ms steps
+        t = tick * PERIOD
+        if tick % 2 == 0:
+            pacing.reference_published(t)
+        if pacing.blocked(t) == REFERENCE:
+            pacing.give_up(REFERENCE, t)
+            late += 1
+    assert pacing.reference.period == pytest.approx(0.010)
+    assert pacing.references_late == late <= 2
+
+
 def test_samples_written_are_awaited_until_the_driver_published_them():
     pacing = Pacing(timeout=10.0)
     pacing.written(500, 500, 600)  # before the driver publishes anything: not awaited

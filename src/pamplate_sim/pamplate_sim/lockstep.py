@@ -39,6 +39,7 @@ class PeriodicStream:
 
     last: float | None = None  # [s] stamp of the newest message
     intervals: tuple[float, ...] = ()  # [s] the last two between messages
+    given_up: float | None = None  # [s] the wait for the message due by then ran out
 
     def seen(self, stamp: float) -> None:
         if self.last is not None and stamp > self.last + STAMP_TOLERANCE:
@@ -50,8 +51,18 @@ class PeriodicStream:
         return max(self.intervals) if self.intervals else None
 
     def due(self, t: float) -> bool:
-        """A message stamped by ``t`` [s] has not arrived yet (never before the period is known)."""
+        """A message stamped by ``t`` [s] has not arrived yet (never before the period is known,
+        nor at an instant its wait was given up at)."""
+        if self.given_up is not None and t <= self.given_up + STAMP_TOLERANCE:
+            return False
         return self.period is not None and t >= self.last + self.period - STAMP_TOLERANCE
+
+    def give_up(self, t: float) -> None:
+        """Stop waiting at ``t`` [s] for the message due. Not a stamp: taken as one, a period
+        learnt from a timer's double fire (two set-points 5 ms apart at start-up) went on
+        being confirmed by every give-up, and the firmware rig waited in vain every other
+        period (313 late set-points, 0.09 x real time)."""
+        self.given_up = t
 
 
 @dataclass
