@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from ros_processes import ROOT, start, stop, wait_for
+from ros_processes import ROOT, STARTUP, start, stop, wait_for
 
 JOINER = ROOT / "bench" / "join_and_leave.py"
 KINDS = ("echo", "param", "service")
@@ -211,7 +211,7 @@ def run_with_joins(
                 os.sched_setscheduler(int(thread), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
     joiners: list[subprocess.Popen] = []
     try:
-        if not wait_for(lambda: 1 in run.modes, 90):
+        if not wait_for(lambda: 1 in run.modes, STARTUP):  # 90 s ran out at load 23
             raise AssertionError("the controller never became active: " + (log_dir / "controller.log").read_text())
         first = len(run.touch), len(run.imu), len(run.ticks)
         began = time.monotonic()

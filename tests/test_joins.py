@@ -15,6 +15,8 @@ on shared memory saw 0.67 s gaps of its own that the controller never saw.
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import subprocess
 import sys
@@ -25,7 +27,7 @@ import numpy as np
 import pytest
 from joins import gap_intervals, run_fresh, shared_with_ticks
 from pamplate_runtime.blocking import BlockedTime
-from ros_processes import isolated_env
+from ros_processes import STARTUP, isolated_env
 
 from pamplate_runtime import dds
 
@@ -34,11 +36,19 @@ PROFILE = Path("/installed/fastdds_loopback.xml")
 BLOCKED_LIMIT = 0.02
 
 
+#: Tools that join, how many at a time, and the wall time each has to be answered in (its
+#: start-up included: a joiner runs at normal priority beside the SCHED_FIFO nodes and took
+#: 7-140 s at load 13-18, some over 120 s at load 25). Each of the three kinds twice: with
+#: the nodes on Fast DDS's default transports, 3 joiners blocked a publish for 78 ms (load
+#: 22), 6 for 333 ms (load 25), 12 for 332 ms.
+JOINS, AT_ONCE, ANSWER_TIMEOUT = 6, 3, 240.0
+
+
+@pytest.mark.timeout(STARTUP + math.ceil(JOINS / AT_ONCE) * ANSWER_TIMEOUT + 60)  # and the nodes' stop
 def test_joining_tools_do_not_block_the_simulators_publishing(tmp_path):
-    # At load 19 one joiner of 12 was not answered within 10 s (its start-up included): the time is not judged here.
-    run = run_fresh(isolated_env(), tmp_path, joins=12, seconds=0.0, answer_timeout=120.0)
-    assert run.answered == run.joins == 12  # tools with Fast DDS's defaults still reach the nodes
+    run = run_fresh(isolated_env(), tmp_path, joins=JOINS, seconds=0.0, at_once=AT_ONCE, answer_timeout=ANSWER_TIMEOUT)
     assert run.publish_blocked_max < BLOCKED_LIMIT, f"{run.publish_blocked_max * 1e3:.1f} ms"
+    assert run.answered == run.joins == JOINS  # tools with Fast DDS's defaults still reach the nodes
 
 
 @pytest.mark.parametrize(
@@ -101,7 +111,7 @@ SECOND_MONITOR = """
 import sys
 sys.path.insert(0, {tests!r})
 from joins import JoinRun, _monitor
-from ros_processes import isolated_env
+from ros_processes import STARTUP, isolated_env
 for extra in ({{"PAMPLATE_DDS_TRANSPORT": "default"}}, {{}}):
     env = isolated_env(**extra)
     try:
@@ -137,7 +147,7 @@ import os, sys, time
 sys.path.insert(0, {tests!r})
 from pathlib import Path
 from joins import run_fresh
-from ros_processes import isolated_env
+from ros_processes import STARTUP, isolated_env
 from test_joins import graph_processes
 env = isolated_env()
 print(env["ROS_DOMAIN_ID"], flush=True)
@@ -170,10 +180,24 @@ def graph_processes(domain: str) -> list[int]:
 def test_a_run_cut_short_stops_its_nodes(tmp_path):
     tests = str(Path(__file__).parent)
     script = CUT_SHORT.format(tests=tests, logs=str(tmp_path))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=280)
-    domain = done.stdout.split()[0]
-    assert "nodes up" in done.stdout and "KeyboardInterrupt" in done.stderr, done.stdout + done.stderr
-    left = graph_processes(domain)
-    for pid in left:  # no strays, whatever the outcome
-        os.kill(pid, 9)
+    try:
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=280)
+        out, err, timed_out = done.stdout, done.stderr, False
+    except subprocess.TimeoutExpired as expired:  # killed: its pool worker and the nodes went on (at load 25)
+        out, err = (s.decode() if isinstance(s, bytes) else s or "" for s in (expired.stdout, expired.stderr))
+        timed_out = True
+    left = graph_processes(out.split()[0])
+    workers = {parent(pid) for pid in left} - {1, os.getpid()}
+    for pid in [*workers, *left]:  # no strays, whatever the outcome: the worker first, it would start joiners
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, 9)
+    assert not timed_out and "nodes up" in out and "KeyboardInterrupt" in err, out + err
     assert left == []
+
+
+def parent(pid: int) -> int:
+    """The parent of ``pid``, 1 if it is gone."""
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except OSError:
+        return 1
