@@ -63,9 +63,33 @@ def test_unconstrained_it_gives_the_lqr_command(position):
     x = np.vstack([x0, states[:-1]])
     for out, state in zip(outputs, x, strict=True):
         expected = lqr.command(LawInput(state, x_ref, u_ff, np.zeros(2), holding(x_ref, u_ff))).u
-        assert not out.fell_back and not out.constraint_active
-        np.testing.assert_allclose(out.u, expected, atol=1e-4)  # [V], OSQP at 1e-6 (scaled)
+        assert not out.fell_back and not out.constraint_active and out.iterations == 0  # no solve needed
+        np.testing.assert_allclose(out.u, expected, atol=1e-9)  # [V], the closed form
     assert np.abs(outputs[0].u - u_ff).max() > 0.05  # a real correction, not a trivially zero command
+
+
+def test_without_a_binding_limit_the_closed_form_is_the_solvers_optimum():
+    """A period in which no limit binds takes the QP's solution in closed form, without a solve.
+    Here the preview is no trajectory of the model (the set-point steps 2 cm along x after
+    0.05 s, with no feedforward), so the optimum anticipates it and is not the LQR command:
+    OSQP's solution of the same QP must agree with the closed form."""
+    law = mpc_law(tolerance=1e-7)
+    x0 = np.zeros(10)
+    x0[[0, 3]] = (0.004, -0.01)
+
+    def stepping(offsets):
+        x_ref = np.zeros((len(offsets), 10))
+        x_ref[np.asarray(offsets) >= 0.05, 0] = 0.02
+        return x_ref, np.zeros((len(offsets), 2))
+
+    law_input = LawInput(x0, X0, U0, U0, stepping)
+    closed = law.command(law_input)
+    solved = law._solve(law_input, *law._prepare(law_input), 0.0)
+    assert closed.iterations == 0 and solved.iterations > 0  # no solve, and a solve
+    np.testing.assert_allclose(closed.u, solved.u, atol=1e-4)  # [V]
+    assert not closed.constraint_active and not solved.constraint_active and not solved.fell_back
+    lqr = LqrLaw(law.design).command(law_input).u
+    assert np.abs(closed.u - lqr).max() > 0.05  # the step ahead changes the command
 
 
 def test_from_far_it_holds_the_plate_angle_where_the_lqr_passes_it():

@@ -46,13 +46,15 @@ def test_law_switches_at_run_time_keeping_the_ball_and_a_bad_design_is_refused(g
     assert all(s.mode == ControllerStatus.MODE_ACTIVE for s in after)  # no estimator restart
     assert watch.window(1.0)[1].max() < 0.005  # the ball kept through the switch
     solved = [s for s in after if s.controller == "mpc" and not s.fell_back]
-    assert solved and all(s.solve_time > 0 and s.iterations > 0 for s in solved)
+    assert solved and all(s.solve_time > 0 for s in solved)
 
     assert watch.call(PlaceBall, topics.SIM_PLACE_BALL[0], PlaceBall.Request(x=0.1, y=0.0)).success
     placed = len(watch.status)
     watch.wait(3.0)
     assert watch.window(0.5)[1].max() < 0.005  # settled under MPC
-    assert any(s.constraint_active for s in watch.status[placed:])  # the plate angle limit was met
+    bound = [s for s in watch.status[placed:] if s.constraint_active]
+    assert bound  # the plate angle limit was met
+    assert all(s.iterations > 0 for s in bound)  # and OSQP solved those periods (not the closed form)
 
     ok, reason = set_controller(watch, "mpc.edge_margin", 0.2)
     assert not ok and "mpc.edge_margin 0.2 m leaves no room on the plate" in reason

@@ -19,6 +19,7 @@ feedforward for a 10 s circle).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -33,10 +34,19 @@ class Feedforward:
     state_gain: np.ndarray  # (ORDER+1, 10, 2): x_ref = sum_k state_gain[k] @ p^(k)
     input_gain: np.ndarray  # (ORDER+1, 2, 2): u_ff = sum_k input_gain[k] @ p^(k)
 
+    @cached_property
+    def _gain(self) -> np.ndarray:
+        """((ORDER+1) * 2, 12): flattened derivatives to (x_ref, u_ff), one product per call
+        (two einsums took most of the MPC's preview of 31 instants)."""
+        gain = np.concatenate([self.state_gain, self.input_gain], axis=1)
+        return gain.transpose(0, 2, 1).reshape(-1, gain.shape[1])
+
     def reference(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_ref (..., 10), u_ff (..., 2) [V off neutral]) for ``derivatives`` (..., ORDER+1, 2)."""
         d = np.asarray(derivatives, dtype=float)
-        return np.einsum("kij,...kj->...i", self.state_gain, d), np.einsum("kij,...kj->...i", self.input_gain, d)
+        both = d.reshape(*d.shape[:-2], -1) @ self._gain
+        n = self.state_gain.shape[1]
+        return both[..., :n], both[..., n:]
 
 
 def _reciprocal_series(n: np.ndarray) -> np.ndarray:

@@ -119,7 +119,6 @@ class MpcLaw:
         self._gain = np.linalg.solve(rs + bd.T @ ps @ bd, bd.T @ ps @ ad)
         self._ad, self._bd = ad, bd
         closed = ad - bd @ self._gain
-        self._powers = np.array([np.linalg.matrix_power(closed, k) for k in range(horizon + 1)])
 
         # Variables: e_0..e_N, v_0..v_{N-1}, a slack per soft limit, axis and step (one per
         # limit for the whole horizon took twice the iterations).
@@ -205,8 +204,22 @@ class MpcLaw:
             [_blocks(0, horizon + 1, n), _blocks(nx, horizon, m), _blocks(nx + nu, horizon, per_step),
              np.arange(nx + nu + ns, size)]
         )
+        # The QP's solution while no inequality binds, in closed form: the KKT system of the
+        # cost and the model alone (slacks 0, their signs' multipliers -slack_weight), linear
+        # in the model rows' bound b. A period whose solution of it meets every limit takes it
+        # as is (it is then the QP's exact optimum): OSQP runs only when a limit binds.
+        ev = slice(0, nx + nu)
+        model_rows = constraints[self._rows["model"], ev]
+        kkt = sp.bmat([[cost[ev, ev] + sp.triu(cost[ev, ev], k=1).T, model_rows.T], [model_rows, None]])
+        rhs = np.vstack([np.zeros((nx + nu, model_rows.shape[0])), np.eye(model_rows.shape[0])])
+        self._free = np.linalg.solve(kkt.toarray(), rhs)  # (e, v, model rows' y) = free @ b
+        self._free_y = np.zeros(constraints.shape[0])
+        self._free_y[signs] = -limits.slack_weight
+        self._free_check = constraints[self._active_rows, ev] @ self._free[ev]  # the limits' rows of it
+        self._free_v0 = self._free[nx : nx + self._m]
         self._offsets = np.arange(horizon + 1) * design.period
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        # (x, y) of the last solve, or the model rows' bound of a closed-form period; None: cold
+        self._previous: tuple[np.ndarray, np.ndarray] | np.ndarray | None = None
         self._solver = osqp.OSQP()
         try:
             self._solver.setup(
@@ -233,7 +246,8 @@ class MpcLaw:
     def _check_equilibrium(self) -> None:
         """A design that cannot even hold the ball still at the centre is refused."""
         zero = np.zeros(self._n)
-        out = self.command(LawInput(zero, zero, np.zeros(self._m), np.zeros(self._m), self._hold(zero)))
+        law_input = LawInput(zero, zero, np.zeros(self._m), np.zeros(self._m), self._hold(zero))
+        out = self._solve(law_input, *self._prepare(law_input), time.perf_counter())  # by OSQP, not the closed form
         self.reset()
         if out.fell_back or not np.allclose(out.u, 0.0, atol=1e-3):
             raise ValueError(f"mpc: the QP does not solve at the equilibrium (u {out.u}, fell back {out.fell_back})")
@@ -278,21 +292,43 @@ class MpcLaw:
             low, high = np.maximum(low, applied - step), np.minimum(high, applied + step)
         return low, high
 
+    def _free_solution(self, bound: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x, y) of the QP with no inequality active, for the model rows' ``bound``."""
+        free = self._free @ bound
+        z = np.zeros_like(self._q)
+        z[: self._v_slice.stop] = free[: self._v_slice.stop]
+        y = self._free_y.copy()
+        y[self._rows["model"]] = free[self._v_slice.stop :]
+        return z, y
+
     def command(self, law_input: LawInput) -> LawOutput:
         started = time.perf_counter()
-        horizon = self._horizon
+        u_ff, e0, bound = self._prepare(law_input)
+        checked, rows = self._free_check @ bound, self._active_rows
+        if np.all(checked >= self._lower[rows]) and np.all(checked <= self._upper[rows]):
+            # No limit binds: the closed form is the optimum, no solve. Its (x, y), a warm
+            # start only if a later period solves, is computed then.
+            self._previous = bound
+            u = (u_ff - self._gain @ e0 + self._free_v0 @ bound) * self._su
+            return LawOutput(np.clip(u, *self._hard_range(law_input.applied)), time.perf_counter() - started)
+        return self._solve(law_input, u_ff, e0, bound, started)
+
+    def _prepare(self, law_input: LawInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """This period's bounds; (first feedforward, initial error, the model rows' bound), scaled."""
         x_ref, u_ff = law_input.preview(self._offsets)
         x_ref = x_ref / self._sx
-        u_ff = u_ff[:horizon] / self._su
+        u_ff = u_ff[: self._horizon] / self._su
         e0 = law_input.state / self._sx - x_ref[0]
         self._bounds(law_input, x_ref, u_ff, e0)
+        return u_ff[0], e0, self._lower[self._rows["model"]].copy()
+
+    def _solve(self, law_input: LawInput, u_ff: np.ndarray, e0: np.ndarray, bound: np.ndarray, started: float):
+        """The QP by OSQP, warm-started; the fallback's command if it fails or runs out of time."""
         self._solver.update(l=self._lower, u=self._upper)
-        if self._previous is None:  # the LQR's own prediction
-            start = np.zeros_like(self._q)
-            start[self._e_slice] = (self._powers @ e0).ravel()
-            self._solver.warm_start(x=start, y=np.zeros_like(self._lower))
-        else:
-            z, y = self._previous
+        if self._previous is None:  # a cold start: this period's solution without limits
+            self._solver.warm_start(*self._free_solution(bound))
+        else:  # the previous period's, shifted by one period
+            z, y = self._free_solution(self._previous) if isinstance(self._previous, np.ndarray) else self._previous
             self._solver.warm_start(x=z[self._shift_x], y=y[self._shift_y])
         result = self._solver.solve(raise_error=False)
         iterations = int(result.info.iter)
@@ -306,7 +342,7 @@ class MpcLaw:
             return LawOutput(lqr, time.perf_counter() - started, iterations, False, True)
         self._previous = (result.x.copy(), result.y.copy())
         v0 = result.x[self._v_slice.start : self._v_slice.start + self._m]
-        u = (u_ff[0] - self._gain @ e0 + v0) * self._su
+        u = (u_ff - self._gain @ e0 + v0) * self._su
         u = np.clip(u, *self._hard_range(law_input.applied))  # exact, not just to OSQP's tolerance
         active = bool(np.any(result.y[self._active_rows] != 0.0))
         return LawOutput(u, time.perf_counter() - started, iterations, active, False)
