@@ -20,8 +20,11 @@ e_0' P e_0 + sum_k v_k' (R + Bd' P Bd) v_k (plus the reference's small mismatch 
 model), as well conditioned as a QP can be, where the open-loop form (u_k free) on this
 open-loop unstable plant took OSQP 55-60 iterations even at rest. Without an active
 constraint v = 0: the first move is the LQR command. The QP is sparse (errors and
-corrections both variables), set up and factorised once per design; a period only
-updates its bounds and warm-starts from the previous solution shifted by one period. A
+corrections both variables), set up and factorised once per design. A period first tries
+the QP's solution with no inequality active (closed form, linear in the model rows'
+bounds: one matrix per design); if it meets every limit it is the optimum and OSQP is not
+called, which with the ball near its set-point is most periods. Otherwise the period
+updates the bounds and warm-starts OSQP from the previous solution shifted by one period. A
 solve not done within ``time_budget`` (OSQP's time limit), or failed, gives the LQR
 command and ``fell_back``: that of the controller's own LQR design (``bryson.*``), not of
 the MPC's aggressive weights, which without the limits tilted the plate to 0.4 rad from
