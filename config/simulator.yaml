@@ -22,6 +22,10 @@
     # parameter within +-20 %, every effect of docs/model.md section 9 at a realistic level; the
     # delays are not simulated here), named in the log and in /diagnostics ("simulated plant").
     randomize_seed: -1
+    # false: no ball on the plate (the plate-only identification experiment, docs/identification.md):
+    # the plant without the ball's terms (its mass 0), the touchscreen never reports a touch, and
+    # sim/place_ball and sim/push are refused. Set at start-up only.
+    ball: true
     initial_x: 0.0               # [m] ball position after start-up and sim/reset
     initial_y: 0.0               # [m]
     paused: false                # time stands still (no steps, no messages) until set false; the launcher starts paused

@@ -176,3 +176,27 @@ def test_a_randomised_plant_runs_its_parameters_and_effects(params, config):
 def test_randomize_seed_below_minus_one_is_refused(config):
     with pytest.raises(ValueError, match="randomize_seed must be -1 or >= 0"):
         replace(config, randomize_seed=-2)
+
+
+def test_a_plate_without_a_ball_never_touches_and_turns_on_the_plate_alone(params, config):
+    """simulator.yaml ``ball: false``: the touchscreen reads no touch, the plate's angular
+    acceleration is K dp / J_p (no ball's weight or inertia on it), the ball's services refuse."""
+    touch, imu = load_sensor_configs(CONFIG / "simulator.yaml")
+    plate = SimulatedRig(params, touch, imu, replace(config, ball=False, initial_x=0.1), np.random.default_rng(0))
+    with_ball = SimulatedRig(params, touch, imu, replace(config, initial_x=0.1), np.random.default_rng(0))
+    for rig in (plate, with_ball):
+        rig.command(np.array([5.2, 4.9]))
+    samples = plate.advance_to(0.3)
+    with_ball.advance_to(0.3)
+    touches = [s.reading for s in samples if isinstance(s, TouchSample)]
+    assert len(touches) == 60 and not any(r.touching[0] for r in touches)
+    assert all(np.isnan(r.x[0]) and r.pressure_raw[0] == 0 for r in touches)
+    state = plate.state
+    assert np.all(state[:4] == 0.0)  # no ball: it neither sits at initial_x nor rolls
+    rates = plate.plant.state_derivative(plate.applied_input[None])[0]
+    gains = params.torque_gain / np.array([params.plate_inertia_x, params.plate_inertia_y])
+    assert rates[[5, 7]] == pytest.approx(gains * state[[8, 9]], rel=1e-12)
+    ball_rates = with_ball.plant.state_derivative(with_ball.applied_input[None])[0]
+    assert ball_rates[5] != pytest.approx(gains[0] * with_ball.state[8], rel=1e-3)  # the ball's weight acts
+    assert "no ball" in plate.place_ball(0.0, 0.0, 0.0, 0.0) and "no ball" in plate.push(0.01, 0.0, 0.0, 0.0)
+    assert plate.reset() is None and np.all(plate.state == 0.0)

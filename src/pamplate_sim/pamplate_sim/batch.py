@@ -19,6 +19,9 @@ act after each step (the angle saturates, the rate reverses with the restitution
 A ball that leaves the plate (|x| > w/2 or |y| > l/2) is an event: ``left_plate``
 latches, ``left_at`` holds the crossing time (interpolated within the step), and
 that plant's state is frozen from then on, so no NaN or runaway values appear.
+
+``ball=False`` simulates the plates without a ball (the plate-only identification
+experiment, docs/identification.md): the ball's mass is 0, its states stay put.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class BatchPlant:
         x0: np.ndarray,
         dt: float = 1e-3,
         effects: PlantEffects | None = None,
+        ball: bool = True,
     ):
         x0 = np.array(x0, dtype=float)
         if x0.ndim != 2 or x0.shape[1] != STATE_SIZE:
@@ -62,6 +66,7 @@ class BatchPlant:
         n = x0.shape[0]
         self.dt = float(dt)
         self.t = 0.0
+        self.ball = bool(ball)
         extra = EXTRA_STATES if effects is not None and effects.has_hysteresis else 0
         self._s = np.zeros((STATE_SIZE + extra, n))  # (10 [+2], N): every state row contiguous
         self._s[:STATE_SIZE] = x0.T
@@ -121,7 +126,8 @@ class BatchPlant:
 
     def state_derivative(self, u: np.ndarray) -> np.ndarray:
         """d(state)/dt (N, 10) at the current state under valve voltages u (N, 2) [V]."""
-        rates = derivatives_axis_first(self._s, self._inputs(u), self.params, self._terms)[:STATE_SIZE].T
+        rates = derivatives_axis_first(self._s, self._inputs(u), self.params, self._terms, ball=self.ball)
+        rates = rates[:STATE_SIZE].T
         rates[self.left_plate] = 0.0
         return rates
 
@@ -148,11 +154,11 @@ class BatchPlant:
         return np.ascontiguousarray(u.T)
 
     def _step(self, u_t: np.ndarray, h: float, target: np.ndarray | None) -> None:
-        s, p, e = self._s, self.params, self._terms
-        k1 = derivatives_axis_first(s, u_t, p, e, target)
-        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p, e, target)
-        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p, e, target)
-        k4 = derivatives_axis_first(s + h * k3, u_t, p, e, target)
+        s, p, e, ball = self._s, self.params, self._terms, self.ball
+        k1 = derivatives_axis_first(s, u_t, p, e, target, ball)
+        k2 = derivatives_axis_first(s + (0.5 * h) * k1, u_t, p, e, target, ball)
+        k3 = derivatives_axis_first(s + (0.5 * h) * k2, u_t, p, e, target, ball)
+        k4 = derivatives_axis_first(s + h * k3, u_t, p, e, target, ball)
         k2 += k3
         k1 += k4
         k1 += 2.0 * k2

@@ -230,19 +230,22 @@ class _Constants:
     valve_max: np.ndarray
 
 
-def _constants(p: PlantParams) -> _Constants:
-    """Constants of ``p``, computed once per PlantParams (the batch hot path)."""
-    cached = p.__dict__.get("_constants")
+def _constants(p: PlantParams, ball: bool = True) -> _Constants:
+    """Constants of ``p``, computed once per PlantParams (the batch hot path). ``ball=False``:
+    no ball on the plate, its mass 0 (the ball states then stay where they are)."""
+    key = "_constants" if ball else "_constants_no_ball"
+    cached = p.__dict__.get(key)
     if cached is None:
-        mb, r = np.asarray(p.ball_mass, dtype=float), np.asarray(p.ball_radius, dtype=float)
+        mb, r = np.asarray(p.ball_mass, dtype=float) * ball, np.asarray(p.ball_radius, dtype=float)
         inertia = np.stack([np.asarray(p.plate_inertia_x), np.asarray(p.plate_inertia_y)])
         cached = _Constants(
             ball_mass=mb,
             ball_radius=r,
             ball_weight=mb * p.gravity,
-            m11=np.asarray(p.ball_effective_mass),
-            m12=-np.asarray(p.ball_coupling),
-            m22_centred=inertia + p.ball_inertia + mb * r**2,
+            # without a ball m11 = 1 only keeps the mass matrix regular: f1 = 0 gives xdd = 0
+            m11=np.asarray(p.ball_effective_mass) if ball else np.ones_like(mb),
+            m12=-np.asarray(p.ball_coupling) * ball,
+            m22_centred=inertia + (p.ball_inertia + mb * r**2) * ball,
             torque_gain=np.asarray(p.torque_gain),
             pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
             valve_gain=np.asarray(p.valve_gain, dtype=float),
@@ -251,7 +254,7 @@ def _constants(p: PlantParams) -> _Constants:
             valve_min=np.asarray(p.valve_min_voltage, dtype=float),
             valve_max=np.asarray(p.valve_max_voltage, dtype=float),
         )
-        p.__dict__["_constants"] = cached  # frozen dataclass: cache the way cached_property does
+        p.__dict__[key] = cached  # frozen dataclass: cache the way cached_property does
     return cached
 
 
@@ -283,7 +286,9 @@ def pressure_rate(dp: np.ndarray, u: np.ndarray, p: PlantParams) -> np.ndarray:
     return np.moveaxis(_pressure_rate(*_axis_first(dp, u), _constants(p)), 0, -1)
 
 
-def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects=None, target=None) -> np.ndarray:
+def derivatives_axis_first(
+    s: np.ndarray, u: np.ndarray, p: PlantParams, effects=None, target=None, ball: bool = True
+) -> np.ndarray:
     """State derivative in the axis-first layout: ``s`` (10, ...), ``u`` (2, ...), the
     same trailing shape (:func:`derivatives` broadcasts them).
 
@@ -294,8 +299,9 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects
     the effects beyond the design model; with hysteresis ``s[10:12]`` are its states.
     ``target``: their valve's :func:`pamplate_sim.effects.valve_target` of ``u``, when the
     caller holds ``u`` over many calls (the batch simulator's RK4 stages); else computed here.
+    ``ball=False``: no ball on the plate (:func:`_constants`), the plate alone.
     """
-    c = _constants(p)
+    c = _constants(p, ball)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
     axes, params_shape = c.m22_centred.shape[:1], c.m22_centred.shape[1:]
     m22_centred = c.m22_centred.reshape(axes + (1,) * (s.ndim - c.m22_centred.ndim) + params_shape)

@@ -46,6 +46,11 @@ class SimulatorConfig:
                      "(pamplate_sim.randomize: every parameter within +-20 %, the effects at realistic levels), "
                      "named in the log and in /diagnostics", read_only=True)
     )
+    ball: bool = field(
+        metadata=doc("-", "false: no ball on the plate (the plate-only identification experiment): the plant "
+                     "without the ball's terms, the touchscreen reports no touch, place_ball and push are refused",
+                     read_only=True)
+    )
     initial_x: float = field(metadata=doc("m", "ball x after start-up and sim/reset"))
     initial_y: float = field(metadata=doc("m", "ball y after start-up and sim/reset"))
     paused: bool = field(
@@ -87,6 +92,9 @@ class SimulatorConfig:
         return self.lockstep or self.real_time_factor != 1.0
 
 
+#: Why the ball services refuse on a plate without a ball.
+NO_BALL = "no ball on this plate (simulator parameter ball: false)"
+
 #: [m/s] fastest ball the services set: twice what rolling the whole 0.36 m plate down at
 #: 0.2 rad gives (about 1 m/s). Faster is a throw, not a push, and leaves the plate at once.
 MAX_BALL_SPEED = 2.0
@@ -120,8 +128,10 @@ class SimulatedRig:
         effects: PlantEffects | None = None,
     ):
         self.config = config
-        self.plant = BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=config.integration_step, effects=effects)
-        self.touchscreen = TouchscreenModel(touch, params, rng, nonlinearity=_sensor_effect(effects, "touch"))
+        self.plant = BatchPlant(params, np.zeros((1, STATE_SIZE)), dt=config.integration_step, effects=effects,
+                                ball=config.ball)
+        self.touchscreen = TouchscreenModel(touch, params, rng, nonlinearity=_sensor_effect(effects, "touch"),
+                                            ball=config.ball)
         self.imu = ImuModel(imu, params, rng, gyro_scale=_sensor_effect(effects, "gyro"))
         self._end_stop_steps_seen = np.zeros(2, dtype=np.int64)
         self._touch_cycle = 0
@@ -132,7 +142,7 @@ class SimulatedRig:
         self.commands_accepted = 0
         self.refusals = Refusals()  # valve commands refused, by kind
         self.diverged: str | None = None  # why the integration stopped giving finite states
-        error = self.place_ball(config.initial_x, config.initial_y, 0.0, 0.0)
+        error = self.reset()
         if error:
             raise ValueError(f"initial_x, initial_y: {error}")
 
@@ -154,7 +164,8 @@ class SimulatedRig:
         """New physics from now on (the state is kept); ``effects`` as in the constructor."""
         self.plant.set_model(params, effects)
         self.touchscreen = TouchscreenModel(
-            self.touchscreen.config, params, self.touchscreen.rng, nonlinearity=_sensor_effect(effects, "touch")
+            self.touchscreen.config, params, self.touchscreen.rng, nonlinearity=_sensor_effect(effects, "touch"),
+            ball=self.config.ball,
         )
         self.imu.params = params
         self.imu.set_gyro_scale(_sensor_effect(effects, "gyro"))
@@ -309,6 +320,8 @@ class SimulatedRig:
     def push(self, dx: float, dy: float, dvx: float, dvy: float) -> str | None:
         """Displace and/or kick the ball now; returns why not, or None when done."""
         values = np.array([dx, dy, dvx, dvy], dtype=float)
+        if not self.config.ball:
+            return NO_BALL
         if not np.all(np.isfinite(values)):
             return "push values must be finite"
         if not self.ball_on_plate or self.diverged:
@@ -333,6 +346,8 @@ class SimulatedRig:
     def place_ball(self, x: float, y: float, vx: float, vy: float) -> str | None:
         """Level, neutral plate at rest with the ball at (x, y) moving at (vx, vy)."""
         values = np.array([x, y, vx, vy], dtype=float)
+        if not self.config.ball:
+            return NO_BALL
         if not np.all(np.isfinite(values)):
             return "position and velocity must be finite"
         if not self._on_plate(x, y):
@@ -343,17 +358,25 @@ class SimulatedRig:
             return f"placing would {too_fast}"
         state = np.zeros(STATE_SIZE)
         state[[0, 2, 1, 3]] = values
+        self._start(state)
+        return None
+
+    def _start(self, state: np.ndarray) -> None:
+        """The plant in ``state`` from now on, the sensors' filters restarted."""
         self.plant.set_state(state, which=0)
         self.diverged = None
         self.imu.reset()
         if self._x_state is not None:  # a cycle half read before the jump is dropped
             self._x_state = None
             self._touch_cycle += 1
-        return None
 
     def reset(self) -> str | None:
-        """Initial ball position, level neutral plate, valve command forgotten; None when done."""
+        """Initial ball position (without a ball: none), level neutral plate, valve command
+        forgotten; None when done."""
         self._command, self._command_time = self.neutral, -math.inf
+        if not self.config.ball:
+            self._start(np.zeros(STATE_SIZE))
+            return None
         return self.place_ball(self.config.initial_x, self.config.initial_y, 0.0, 0.0)
 
     def _on_plate(self, x: float, y: float) -> bool:

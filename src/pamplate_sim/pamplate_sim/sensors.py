@@ -124,13 +124,15 @@ class TouchscreenModel:
     The metres are the driver's nominal calibration of those counts (full scale across
     the plate, zero at the centre), so offsets and gains show up as position errors.
     ``nonlinearity`` k (a number, (x, y), or (2, N); PlantEffects.touch_nonlinearity) bows
-    the reading: position (1 + k (2 position / size)^2).
+    the reading: position (1 + k (2 position / size)^2). ``ball=False``: nothing on the screen,
+    never a touch (what the driver reports for a lifted ball).
     """
 
     def __init__(
-        self, config: TouchscreenConfig, params: PlantParams, rng: np.random.Generator, n: int = 1, nonlinearity=0.0
+        self, config: TouchscreenConfig, params: PlantParams, rng: np.random.Generator, n: int = 1, nonlinearity=0.0,
+        ball: bool = True,
     ):
-        self.config, self.params, self.rng, self.n = config, params, rng, n
+        self.config, self.params, self.rng, self.n, self.ball = config, params, rng, n, ball
         self._bow = _per_axis(nonlinearity, n)
 
     def _counts(self, position: np.ndarray, size, gain: float, offset: float) -> np.ndarray:
@@ -152,7 +154,7 @@ class TouchscreenModel:
         y = y * (1.0 + self._bow[1] * (2.0 * y / p.plate_length) ** 2)
         x_raw = self._counts(x, p.plate_width, c.x_gain, c.x_offset_counts)
         y_raw = self._counts(y, p.plate_length, c.y_gain, c.y_offset_counts)
-        on = ball_on_plate(state_at_x, p) & ball_on_plate(state_at_y, p)
+        on = ball_on_plate(state_at_x, p) & ball_on_plate(state_at_y, p) & self.ball
         pressure = np.rint(c.pressure_counts + c.pressure_noise_counts * self.rng.standard_normal(self.n))
         pressure = np.where(on, np.clip(pressure, 0, c.adc_max_counts), 0).astype(np.int64)
         touching = on & (pressure > c.touch_threshold_counts)
