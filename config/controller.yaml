@@ -12,6 +12,10 @@
     rate: 200.0                  # [Hz] control loop; the LQR is designed for 1/rate
     feedforward: true            # reference state and input from the trajectory's derivatives
     law: lqr                     # lqr | mpc (switchable at run time: ros2 param set /controller law mpc)
+    # ball: balance the ball. plate: no ball on the plate (the plate-only identification experiment,
+    # docs/identification.md): the LQR holds the plate level from the IMU alone, its gain designed
+    # on the plate's states; neither a silent touchscreen nor no touch is a fault (a stale IMU is).
+    mode: ball
     # Bryson's rule (paper Eq. 24): Q_ii = 1/max(x_i)^2, R = 1/max(u)^2. The valves are
     # strong (1 V off neutral is 2.2 MPa/s of pressure slew), so a small voltage budget
     # keeps the plate loop near 20-27 rad/s: fast enough, quiet, tolerant of delays and of a

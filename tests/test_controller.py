@@ -20,11 +20,11 @@ NEUTRAL = PARAMS.valve_neutral_voltage
 class FakeRig:
     """Feeds a loop level-plate samples of a ball at rest at (x, y), every period."""
 
-    def __init__(self, x=0.03, y=-0.02):
-        self.loop = build_loop(PARAMS, CONFIG_DEFAULT)
+    def __init__(self, x=0.03, y=-0.02, config=CONFIG_DEFAULT):
+        self.loop = build_loop(PARAMS, config)
         self.t, self.x, self.y = 100.0, x, y
         self.touching, self.touch_on, self.imu_on = True, True, True
-        self.touch_value, self.gyro_value = None, (0.0, 0.0, 0.0)
+        self.touch_value, self.gyro_value, self.accel_value = None, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81)
 
     def run(self, seconds):
         commands = []
@@ -36,7 +36,7 @@ class FakeRig:
                     x = y = float("nan")
                 self.loop.touchscreen(self.t - 0.003, self.t - 0.002, self.touching, x, y)
             if self.imu_on:
-                self.loop.imu(self.t - 0.001, self.gyro_value, (0.0, 0.0, 9.81))
+                self.loop.imu(self.t - 0.001, self.gyro_value, self.accel_value)
             commands.append(self.loop.step(self.t))
         return commands
 
@@ -176,6 +176,7 @@ def test_stale_reference_is_held_without_its_derivatives():
         ("lqr.r", [1.0, 2.0, 3.0], "lqr.r needs 2 diagonal or 4"),
         ("feedforward", 1.0, "feedforward must be true or false"),
         ("bryson.typo", 1.0, "unknown controller parameter"),
+        ("mode", "level", "mode must be one of ball, plate"),
     ],
 )
 def test_bad_parameter_is_refused_naming_it(name, value, reason):
@@ -206,3 +207,37 @@ def test_a_jump_of_the_touchscreen_restarts_the_estimator():
     assert "touchscreen x jumped to -0.060 m" in restarted[0].message
     assert commands[-1].mode == failsafe.MODE_ACTIVE
     assert commands[-1].estimate[0] == pytest.approx(-0.06, abs=1e-3)
+
+
+PLATE_MODE = replace(CONFIG_DEFAULT, mode="plate")
+
+
+def test_the_plate_mode_holds_the_plate_level_without_a_touch():
+    """mode: plate (no ball): active from the IMU alone, neither a silent touchscreen nor no touch
+    is a fault, a touch is not fused; a tilted plate is levelled; a stale IMU is still a fault."""
+    rig = FakeRig(config=PLATE_MODE)
+    rig.touch_on = False
+    assert rig.run(0.3)[-1].mode == failsafe.MODE_ACTIVE
+    rig.touch_on, rig.touching = True, False  # the screen reports no touch, as without a ball
+    rig.accel_value = (9.81 * np.sin(0.02), 0.0, 9.81)  # the +x edge raised by 0.02 rad
+    last = rig.run(0.3)[-1]
+    assert last.mode == failsafe.MODE_ACTIVE and last.faults == 0, last.message
+    assert last.estimate[4] == pytest.approx(0.02, abs=5e-3)  # the fake plate does not move: the model disagrees
+    assert last.voltage[0] < NEUTRAL  # lowers the +x edge
+    rig.touching = True  # a touch at (0.03, -0.02): the plate's model has no ball to put it in
+    assert np.all(rig.run(0.1)[-1].estimate[:4] == 0.0)
+    derivatives = np.zeros((5, 2))
+    derivatives[0], derivatives[1] = (0.05, 0.0), (0.1, 0.0)
+    rig.loop.reference(rig.t, derivatives)  # a set-point is not followed: the plate stays level
+    assert np.all(rig.run(PERIOD)[-1].reference_state == 0.0)
+    rig.imu_on = False
+    stale = rig.run(control_loop.MAX_COAST + 0.2)[-1]  # past the coasting: the estimator reset
+    assert stale.mode == failsafe.MODE_FAILSAFE and stale.faults == failsafe.FAULT_IMU_STALE, stale.message
+    np.testing.assert_array_equal(stale.voltage, NEUTRAL)
+
+
+def test_the_plate_mode_needs_the_lqr():
+    values = read_controller_parameters(CONFIG / "controller.yaml")
+    values.update(mode="plate", law="mpc")
+    with pytest.raises(ValueError, match="mode plate holds the plate with the LQR"):
+        ControllerConfig.from_parameters(values)

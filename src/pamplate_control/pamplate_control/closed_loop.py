@@ -74,6 +74,7 @@ def run_rig(
     command_timeout: float = 0.05,
     effects: PlantEffects | None = None,
     observe: Callable[[str, float, object], None] | None = None,
+    ball: bool = True,
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
@@ -87,16 +88,17 @@ def run_rig(
     simulator, a busy driver): the samples of the gap reach the controller at its end,
     all at once with their own stamps, and the commands sent meanwhile act only then.
     A command older than ``command_timeout`` [s] gives way to neutral, as the
-    simulator and the driver's host watchdog do.
+    simulator and the driver's host watchdog do. ``ball=False``: plates without a ball
+    (:class:`pamplate_sim.batch.BatchPlant`), the touchscreen never touched.
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = x0.shape[0]
     trajectory = Center() if trajectory is None else trajectory
     trajectories = [trajectory] * n if isinstance(trajectory, Trajectory) else list(trajectory)
     rng = np.random.default_rng(seed)
-    plant = BatchPlant(params if plant_params is None else plant_params, x0, effects=effects)
+    plant = BatchPlant(params if plant_params is None else plant_params, x0, effects=effects, ball=ball)
     bow, scale = (0.0, 0.0) if effects is None else (effects.touch_nonlinearity, effects.gyro_scale)
-    screen = TouchscreenModel(touchscreen, params, rng, n, nonlinearity=bow)
+    screen = TouchscreenModel(touchscreen, params, rng, n, nonlinearity=bow, ball=ball)
     gyro = ImuModel(imu, params, rng, n, gyro_scale=scale)
     command_delay, sensor_delay = (d if isinstance(d, Delay) else Delay(d) for d in (command_delay, sensor_delay))
     loops = [build_loop(params, config) for _ in range(n)]

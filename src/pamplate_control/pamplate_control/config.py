@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_runtime.params_files import flatten, node_key
-from pamplate_sim.plant import STATE_SIZE, PlantParams
+from pamplate_sim.plant import STATE_SIZE, PlantParams, linear_model
 
 from pamplate_control import parameter_ranges
 from pamplate_control.control_loop import ControlLoop, LoopDelays
@@ -39,6 +39,7 @@ from pamplate_control.lqr import (
     LqrDesign,
     bryson_weights,
     design_lqr,
+    design_plate_lqr,
     validate_weights,
     weight_matrix,
 )
@@ -57,12 +58,16 @@ GROUPS = {
 }
 #: The control laws (parameter ``law``).
 LAWS = ("lqr", "mpc")
+#: What the loop holds (parameter ``mode``): the ball, or the plate alone (no ball on it).
+MODES = ("ball", "plate")
 
 #: The other parameters: name -> (unit, description).
 SCALARS = {
     "rate": ("Hz", "control loop rate; the gains are designed for this period"),
     "feedforward": ("-", "add the reference state and input from the trajectory's derivatives"),
     "law": ("-", "control law: lqr (gains from bryson.* or lqr.*) or mpc (mpc.*, its weights mpc.bryson.*)"),
+    "mode": ("-", "ball: balance the ball; plate: no ball, hold the plate level from the IMU alone (LQR on the "
+             "plate's states, no touch needed: the plate-only identification experiment)"),
 }
 #: Optional explicit weights (absent: Bryson's rule): name -> (size, description).
 WEIGHTS = {
@@ -90,6 +95,7 @@ class ControllerConfig:
     rate: float
     feedforward: bool
     law: str
+    mode: str
     bryson: BrysonLimits
     estimator: EstimatorConfig
     failsafe: FailsafeConfig
@@ -127,6 +133,10 @@ class ControllerConfig:
             raise ValueError(f"feedforward must be true or false, got {values['feedforward']!r}")
         if values["law"] not in LAWS:
             raise ValueError(f"law must be one of {', '.join(LAWS)}, got {values['law']!r}")
+        if values["mode"] not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {values['mode']!r}")
+        if values["mode"] == "plate" and values["law"] != "lqr":
+            raise ValueError(f"mode plate holds the plate with the LQR: law must be lqr, got {values['law']!r}")
         groups = {}
         for prefix, group_cls in GROUPS.items():
             items = {f.name: values[f"{prefix}.{f.name}"] for f in fields(group_cls)}
@@ -145,7 +155,8 @@ class ControllerConfig:
             except (TypeError, ValueError) as error:
                 raise ValueError(f"{name}: {error}") from None
         law = values["law"]
-        config = cls(float(rate), values["feedforward"], law, q=explicit["lqr.q"], r=explicit["lqr.r"], **groups)
+        config = cls(float(rate), values["feedforward"], law, values["mode"], q=explicit["lqr.q"], r=explicit["lqr.r"],
+                     **groups)
         check_sample_ages(config)
         return config
 
@@ -196,7 +207,7 @@ def design(params: PlantParams, config: ControllerConfig) -> LqrDesign:
     except ValueError as error:
         raise ValueError(f"{q_name if str(error).startswith('Q') else r_name}: {error}") from None
     try:
-        return design_lqr(params, config.period, q, r)
+        return (design_plate_lqr if config.mode == "plate" else design_lqr)(params, config.period, q, r)
     except ValueError as error:
         cause = "plant.*" if "stabilizable" in str(error) else f"{q_name}, {r_name}, rate and plant.*"
         raise ValueError(f"no LQR design ({cause}): {error}") from None
@@ -217,15 +228,21 @@ def build_law(params: PlantParams, config: ControllerConfig) -> ControlLaw:
 
 
 def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
-    """The whole controller: control law, Kalman filter, feedforward and fail-safe."""
+    """The whole controller: control law, Kalman filter, feedforward and fail-safe.
+
+    ``mode: plate`` (no ball): the filter runs on the law's plate model (the ball states
+    decoupled, still at 0) without the disturbances (the level offset acts on the ball
+    alone); the set-points are checked on the model with the ball, and not followed."""
     law = build_law(params, config)
     lqr = law.design
     f = config.failsafe
+    plate = config.mode == "plate"
     max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay + config.delay.sensor
-    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age, config.disturbance)
+    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age,
+                                None if plate else config.disturbance, ball=not plate)
     try:
         estimator.steady_state(config.period, tuple(estimator.rows))
     except (ValueError, np.linalg.LinAlgError) as error:
         raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
-    feedforward = feedforward_from_model(lqr.a, lqr.b)
-    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay)
+    feedforward = feedforward_from_model(*(linear_model(params) if plate else (lqr.a, lqr.b)))
+    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay, plate_only=plate)

@@ -15,6 +15,10 @@ sent and still in flight (a Smith-type predictor on the estimator's model), and 
 reference at that instant. Sample stamps that lag their instant by ``delay.sensor``
 are moved back by it. The estimator's learnt disturbances enter the law as shifts of
 its reference state and feedforward (offset-free control).
+
+``plate_only`` (controller.yaml ``mode: plate``, no ball on the plate): the law holds the
+plate level (reference state 0) from the IMU alone; touchscreen samples are ignored, and
+neither a silent touchscreen nor no touch is a fault (a stale IMU still is).
 """
 
 from __future__ import annotations
@@ -122,9 +126,11 @@ class ControlLoop:
         config: failsafe.FailsafeConfig,
         use_feedforward: bool = True,
         delays: LoopDelays = LoopDelays(0.0, 0.0),
+        plate_only: bool = False,
     ):
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
         self.config, self.use_feedforward, self.delays = config, use_feedforward, delays
+        self.plate_only = plate_only
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
@@ -159,6 +165,8 @@ class ControlLoop:
     # the clock (:meth:`_accept`): the receiver's time, in both directions.
 
     def touchscreen(self, x_stamp: float, y_stamp: float, touching: bool, x: float, y: float) -> None:
+        if self.plate_only:  # the plate's model has no ball to fuse them into
+            return
         self._touch.received.append((max(x_stamp, y_stamp), (x_stamp, y_stamp, touching, x, y)))
 
     def imu(self, stamp: float, gyro, accel) -> None:
@@ -248,6 +256,7 @@ class ControlLoop:
             failsafe.SensorView(self._imu.last_stamp, self._imu.finite, self._imu.refused),
             self._touching,
             bool(np.all(np.isfinite(derivatives))),
+            touch_needed=not self.plate_only,
         )
         faults, reasons = faults | self._conflicts[0], reasons + self._conflicts[1]
         if faults:
@@ -356,6 +365,8 @@ class ControlLoop:
     def _reference_state(self, derivatives: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(x_ref, u_ff) for ``derivatives`` (..., ORDER+1, 2), with the learnt disturbances compensated."""
         shift, u_shift = self.estimator.compensation()
+        if self.plate_only:  # the plate level, whatever the set-point
+            return np.zeros((*derivatives.shape[:-2], self.estimator.x.size)), np.zeros((*derivatives.shape[:-2], 2))
         if self.use_feedforward:
             x_ref, u_ff = self.feedforward.reference(derivatives)
             return x_ref + shift, u_ff + u_shift
@@ -378,7 +389,7 @@ class ControlLoop:
         for samples in (self._touch, self._imu):
             samples.pending.clear()
         self._applied = np.zeros(2)
-        waiting = self._touch.last_stamp is None or self._imu.last_stamp is None
+        waiting = (self._touch.last_stamp is None and not self.plate_only) or self._imu.last_stamp is None
         mode = failsafe.MODE_WAITING if waiting else failsafe.MODE_FAILSAFE
         return self._command(self._applied, mode, faults, "; ".join(reasons), None)
 

@@ -59,6 +59,8 @@ DISTURBANCE = tuple(range(FILTER_SIZE, FILTER_SIZE + 4))
 _ANGLE_STATES = (4, 6)
 #: States the learnt constants live in: they belong to the rig, a restart keeps them.
 _KEPT = slice(STATE_SIZE, None)
+#: The ball's states (x, x_dot, y, y_dot), first in the state order.
+_BALL = slice(0, 4)
 
 
 @dataclass(frozen=True)
@@ -167,6 +169,10 @@ class KalmanEstimator:
     Internally the state is scaled by the initial standard deviations (metres next to
     pascals would put 14 decades between covariance entries and break the update
     numerically); :attr:`x`, :attr:`gyro_bias` and :attr:`p` are in SI units.
+
+    ``ball=False`` (no ball on the plate, (A, B) without it): the ball's states stay at 0,
+    decoupled and not observed (no touch is fused), and :meth:`steady_state` is the
+    stationary filter of the other states.
     """
 
     def __init__(
@@ -177,9 +183,11 @@ class KalmanEstimator:
         gravity: float,
         max_age: float,
         disturbance: DisturbanceConfig | None = None,
+        ball: bool = True,
     ):
         disturbance = disturbance if disturbance is not None and disturbance.enabled else None
         self.config, self.max_age, self.disturbance_config = config, max_age, disturbance
+        self.ball = ball
         self.size = FILTER_SIZE + (0 if disturbance is None else len(DISTURBANCE))
         self.rows = measurements(config, gravity, self.size)
         variance, density = np.diag(config.initial_covariance()), config.process_density()
@@ -335,13 +343,15 @@ class KalmanEstimator:
         return response
 
     def steady_state(self, period: float, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``control.dlqe`` at ``period`` with ``names`` all sampled each period: (gain L, prior P, poles)."""
+        """``control.dlqe`` at ``period`` with ``names`` all sampled each period: (gain L, prior P, poles);
+        without a ball, on the filter's states but the ball's (decoupled, not observed)."""
         steps = round(period / TIME_QUANTUM)
-        phi, q = self._transition(steps)[0], self._noise(steps)
-        c = np.array([self._c[n] for n in names])
+        keep = np.arange(0 if self.ball else _BALL.stop, self.size)
+        phi, q = self._transition(steps)[0][np.ix_(keep, keep)], self._noise(steps)[np.ix_(keep, keep)]
+        c = np.array([self._c[n] for n in names])[:, keep]
         r = np.diag([self._variance[n] for n in names])
-        gain, prior, poles = control.dlqe(phi, np.eye(self.size), c, q, r)
-        s = self._scale
+        gain, prior, poles = control.dlqe(phi, np.eye(len(keep)), c, q, r)
+        s = self._scale[keep]
         return np.asarray(gain) * s[:, None], np.asarray(prior) * np.outer(s, s), np.asarray(poles)
 
 

@@ -78,13 +78,15 @@ def assess(
     imu: SensorView,
     touching: bool,
     reference_finite: bool,
+    touch_needed: bool = True,
 ) -> tuple[int, list[str]]:
-    """Fault bits and one human-readable reason per fault, before the estimate is used."""
+    """Fault bits and one human-readable reason per fault, before the estimate is used.
+    ``touch_needed`` False (no ball on the plate): the touchscreen is not checked."""
     faults, reasons = 0, []
-    for view, timeout, bit, label in (
-        (touchscreen, config.touchscreen_timeout, FAULT_TOUCHSCREEN_STALE, "touchscreen"),
-        (imu, config.imu_timeout, FAULT_IMU_STALE, "IMU"),
-    ):
+    sensors = [(imu, config.imu_timeout, FAULT_IMU_STALE, "IMU")]
+    if touch_needed:
+        sensors.insert(0, (touchscreen, config.touchscreen_timeout, FAULT_TOUCHSCREEN_STALE, "touchscreen"))
+    for view, timeout, bit, label in sensors:
         refused = f" (last sample refused: {view.refused})" if view.refused else ""
         if view.last_stamp is None:
             faults |= bit
@@ -96,7 +98,7 @@ def assess(
         elif not view.finite:
             faults |= FAULT_NON_FINITE
             reasons.append(f"non-finite {label} sample")
-    if touchscreen.last_stamp is not None and not touching:
+    if touch_needed and touchscreen.last_stamp is not None and not touching:
         faults |= FAULT_BALL_LIFTED
         reasons.append("ball not touching the screen")
     if not reference_finite:

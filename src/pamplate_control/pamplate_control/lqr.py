@@ -120,10 +120,14 @@ def design_lqr(params: PlantParams, period: float, q: np.ndarray, r: np.ndarray)
     Eq. 22: it keeps the ball's weight torque on the plate, which is what makes the
     plate axis open-loop unstable (poles near +-3.5 rad/s).
     """
+    validate_weights(q, r)
+    return design_on_model(*linear_model(params), period, q, r)
+
+
+def design_on_model(a: np.ndarray, b: np.ndarray, period: float, q: np.ndarray, r: np.ndarray) -> LqrDesign:
+    """The discrete LQR gain of the continuous model (a, b) at ``period``, else ValueError."""
     if not (np.isfinite(period) and period > 0):
         raise ValueError(f"control period must be positive, got {period}")
-    validate_weights(q, r)
-    a, b = linear_model(params)
     ad, bd = discretize(a, b, period)
     bad = unstabilizable_modes(ad, bd)
     if bad:
@@ -136,3 +140,29 @@ def design_lqr(params: PlantParams, period: float, q: np.ndarray, r: np.ndarray)
     if not np.all(np.abs(poles) < 1.0):
         raise ValueError(f"the design is not stable (closed-loop |z| max {np.abs(poles).max():.4f})")
     return LqrDesign(period, a, b, ad, bd, q, r, np.asarray(gain), poles)
+
+
+#: The plate's states (angles, rates, pressure differences): the plate-angle loop's.
+PLATE_STATES = (4, 5, 6, 7, 8, 9)
+
+
+def plate_model(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) with the ball's rows and columns zeroed: the plate sub-model in the full state
+    order, for a plate without a ball (the ball states stay where they are)."""
+    ball = [i for i in range(STATE_SIZE) if i not in PLATE_STATES]
+    a, b = a.copy(), b.copy()
+    a[ball], a[:, ball], b[ball] = 0.0, 0.0, 0.0
+    return a, b
+
+
+def design_plate_lqr(params: PlantParams, period: float, q: np.ndarray, r: np.ndarray) -> LqrDesign:
+    """The plate-angle loop (no ball on the plate): dlqr on the plate sub-model of
+    ``linear_model(params)`` with Q's plate block, the gain 0 on the ball states. Its (a, b)
+    are :func:`plate_model`'s, the model the estimator runs on without a ball."""
+    validate_weights(q, r)
+    a, b = plate_model(*linear_model(params))
+    keep = list(PLATE_STATES)
+    plate = design_on_model(a[np.ix_(keep, keep)], b[keep], period, q[np.ix_(keep, keep)], r)
+    gain = np.zeros((INPUT_SIZE, STATE_SIZE))
+    gain[:, keep] = plate.gain
+    return LqrDesign(period, a, b, *discretize(a, b, period), q, r, gain, plate.closed_loop_poles)
