@@ -112,6 +112,26 @@ scenarios:
                    delay.command: 0.01}
       simulator: {plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
 
+  # The plate alone (no ball; on the rig: take it off): the controller holds the plate level from
+  # the IMU (mode: plate) and adds the same PRBS. `identify` fits the loop gain, the valve lag, the
+  # delay and the gyro bias; `identify <plate bag> <ball bag>` adds the ball's quantities.
+  identify_plate: &plate_identification
+    description: no ball, plate held level from the IMU, PRBS of 0.1 V on both valves (for `identify`)
+    duration: 25.0
+    parameters:
+      controller: {mode: plate, excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
+                   delay.command: 0.01}
+      simulator: {ball: false}
+
+  # identify_plate on identify_mismatch's valve (20 % stronger and slower than plant.yaml).
+  identify_plate_mismatch:
+    <<: *plate_identification
+    description: identify_plate on a plant with valve_gain 1.33e5 Pa/V and valve_time_constant 0.06 s
+    parameters:
+      controller: {mode: plate, excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
+                   delay.command: 0.01}
+      simulator: {ball: false, plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
+
 comparisons:
   laws: [law_lqr, law_mpc]
 

@@ -57,8 +57,8 @@ def random_plant(seed: int) -> TruePlant:
     return TruePlant(plants.params[0], plants.effects.level_offset[:, 0], float(plants.command_delay[0]), bias)
 
 
-def controller(excitation: ExcitationConfig = EXCITATION, delay: float = 0.0) -> ControllerConfig:
-    return replace(CONTROLLER, excitation=excitation, delay=replace(CONTROLLER.delay, command=delay))
+def controller(excitation: ExcitationConfig = EXCITATION, delay: float = 0.0, mode: str = "ball") -> ControllerConfig:
+    return replace(CONTROLLER, excitation=excitation, delay=replace(CONTROLLER.delay, command=delay), mode=mode)
 
 
 @dataclass(frozen=True)
@@ -69,8 +69,9 @@ class Recorded:
 
 
 def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantParams = NOMINAL,
-                excitation: ExcitationConfig = EXCITATION) -> Recorded:
-    """The controller designed on ``design``, excited, holding the ball at the centre of ``plant``."""
+                excitation: ExcitationConfig = EXCITATION, ball: bool = True) -> Recorded:
+    """The controller designed on ``design``, excited, holding the ball at the centre of ``plant``;
+    ``ball=False``: ``plant`` without a ball, the controller holding the plate level (``mode: plate``)."""
     touch: list = []
     imu: list = []
 
@@ -78,9 +79,9 @@ def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantP
         (touch if kind == "touch" else imu).append((t, reading))
 
     x0 = np.zeros(10)
-    run = run_rig(design, controller(excitation, GUESSED_DELAY), TOUCH, plant.imu, x0[None], duration, seed=seed,
-                  plant_params=[plant.params], command_delay=Delay(plant.command_delay), effects=plant.effects,
-                  observe=observe)
+    config = controller(excitation, GUESSED_DELAY, "ball" if ball else "plate")
+    run = run_rig(design, config, TOUCH, plant.imu, x0[None], duration, seed=seed, plant_params=[plant.params],
+                  command_delay=Delay(plant.command_delay), effects=plant.effects, observe=observe, ball=ball)
     x_times = np.array([t for t, _ in touch])
     recording = Recording(
         valve_t=run.t, valve=run.voltages[:, 0],

@@ -8,6 +8,10 @@ holds: commands, IMU and touchscreen readings with their stamps.
 
 Tolerances (docs/identification.md has what was measured): loop gain and valve time
 constant 5 %, delay 2 ms, gyro bias 3e-4 rad/s, level offset 0.5 mrad, rolling gain 5 % (7 s of data).
+
+The plate-only experiment (``ball=False``: the plants without a ball, the controller in
+``mode: plate``) has the same loop gain to find: the linear model's theta_ddot per pascal
+is K / J_p with or without the ball (its inertia and its coupling cancel, m_e J_p / m_e).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from identification_runs import (
 )
 from pamplate_control.config import design
 from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
+from pamplate_control.failsafe import MODE_ACTIVE
 from pamplate_control.identification import (
     Recording,
     combine,
@@ -38,6 +43,7 @@ from pamplate_control.identification import (
     lag_integral,
     loop_gains,
     plant_overlay,
+    weighted_mean,
 )
 from pamplate_control.law import LawInput, LqrLaw
 
@@ -49,11 +55,12 @@ ROLLING_GAIN = 5 / 7 * NOMINAL.gravity
 
 
 @functools.cache
-def experiment(seed: int):
-    """(true plant, its recorded excited run, the identification) of plant ``seed``; each
-    seed's run is paid by the first test that needs it (each within pytest's timeout)."""
+def experiment(seed: int, ball: bool = True):
+    """(true plant, its recorded excited run, the identification) of plant ``seed`` (with
+    ``ball``, or the plate alone); each run is paid by the first test that needs it (each
+    within pytest's timeout)."""
     plant = random_plant(seed)
-    recorded = excited_run(plant, DURATION, seed=seed)
+    recorded = excited_run(plant, DURATION, seed=seed, ball=ball)
     return plant, recorded, identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
 
 
@@ -112,10 +119,12 @@ def test_the_lag_integral_is_the_exact_solution():
     assert np.allclose(lag_integral(stamps, u, tau, delay, t), exact.y[1], atol=1e-7)
 
 
+@pytest.mark.parametrize("ball", [True, False], ids=["ball", "plate"])
 @pytest.mark.parametrize("seed", SEEDS)
-def test_randomised_plants_are_recovered_within_the_tolerances(seed):
-    plant, recorded, result = experiment(seed)
+def test_randomised_plants_are_recovered_within_the_tolerances(seed, ball):
+    plant, recorded, result = experiment(seed, ball)
     assert not recorded.run.left_plate.any()
+    assert np.all(recorded.run.modes[recorded.run.t > 0.5] == MODE_ACTIVE)  # no touch needed without a ball
     gains = loop_gains(plant.params)
     for i, (name, axis) in enumerate(result.items()):
         e = axis.estimates
@@ -126,6 +135,9 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed):
         assert abs(e["delay"].value - plant.command_delay) < 2e-3, name
         bias = plant.gyro_bias[1 if name == "x" else 0]
         assert abs(e["gyro_bias"].value - bias) < 3e-4, name
+        if not ball:  # nothing on the touchscreen: the ball's terms are left out of the fit
+            assert axis.ball_fit is None and "rolling_gain" not in e and "ball_weight" not in e
+            continue
         assert abs(e["level_offset"].value - plant.level_offset[i]) < 5e-4, name
         assert e["rolling_gain"].value == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"]), name
 
@@ -185,3 +197,29 @@ def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
     assert math.isfinite(identified["y"]["level_offset"]["std"])
     assert (out / "fit-0-x.png").stat().st_size > 10_000
     assert "![](fit-0-y.png)" in (out / "identification.md").read_text()
+
+
+def test_the_identify_tool_combines_a_plate_bag_with_a_ball_bag(tmp_path):
+    """The plate's quantities from both bags (inverse-variance means), the ball's from the ball bag."""
+    from identification_runs import write_bag
+    from pamplate_bringup.identify import main
+
+    plant, ball_run, ball = experiment(SEEDS[0])
+    _, plate_run, plate = experiment(SEEDS[0], False)
+    bags = [write_bag(run, tmp_path / name) for name, run in (("plate", plate_run), ("ball", ball_run))]
+    out = tmp_path / "identified"
+    assert main([*map(str, bags), "--out", str(out), "--gyro-cutoff", str(IMU.lowpass_cutoff)]) == 0
+    identified = yaml.safe_load((out / "identified.yaml").read_text())
+    for i, name in enumerate(("x", "y")):
+        both = identified[name]
+        alone = [result[name].estimates["loop_gain"] for result in (plate, ball)]
+        assert both["loop_gain"]["value"] == pytest.approx(weighted_mean(alone).value, rel=2e-3)
+        assert both["loop_gain"]["value"] == pytest.approx(loop_gains(plant.params)[i], rel=TOLERANCE["loop_gain"])
+        assert both["loop_gain"]["std"] < min(e.std for e in alone)
+        assert "rolling_gain" not in plate[name].estimates  # the ball bag's
+        assert both["rolling_gain"]["value"] == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"])
+    overlay = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
+    assert overlay["valve_time_constant"] == pytest.approx(plant.params.valve_time_constant,
+                                                           rel=TOLERANCE["valve_time_constant"])
+    report = (out / "identification.md").read_text()
+    assert "![](fit-0-x.png)" in report and "![](fit-1-y.png)" in report

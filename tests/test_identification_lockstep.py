@@ -1,6 +1,9 @@
 """Identification of a bag the real graph recorded: simulator, controller, reference and
-recorder in lock-step, running config/experiments.yaml's ``identify_mismatch`` (a simulated
-valve 20 % stronger and slower than plant.yaml's), then ``identify`` on the bag.
+recorder in lock-step, running config/experiments.yaml's ``identify_mismatch`` (the ball
+held at the centre) or ``identify_plate_mismatch`` (no ball, the plate held level:
+controller ``mode: plate``, simulator ``ball: false``), both on a simulated valve 20 %
+stronger and slower than plant.yaml's, then ``identify`` on the bag. (The plate bag's
+estimates combined with a ball bag's: tests/test_identification.py, on the batch simulator.)
 
 The simulator node has no level offset and no randomised delay; its gyro bias is
 simulator.yaml's (0.0017, -0.0017) rad/s. Simulated time: a busy machine makes the run
@@ -18,11 +21,14 @@ from ros_processes import CONFIG, run_launch
 DURATION = 8.0  # [s] simulated
 
 
-def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_path):
-    scenario = yaml.safe_load((CONFIG / "experiments.yaml").read_text())["scenarios"]["identify_mismatch"]
-    truth = {k.removeprefix("plant."): v for k, v in scenario["parameters"]["simulator"].items()}
+@pytest.mark.parametrize("scenario", ["identify_mismatch", "identify_plate_mismatch"])
+def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_path, scenario):
+    scenarios = yaml.safe_load((CONFIG / "experiments.yaml").read_text())["scenarios"]
+    simulator = scenarios[scenario]["parameters"]["simulator"]
+    ball = simulator.get("ball", True)
+    truth = {k.removeprefix("plant."): v for k, v in simulator.items() if k.startswith("plant.")}
     run, log = tmp_path / "run", tmp_path / "launch.log"
-    code = run_launch(ros_node, log, DURATION, "--scenario", "identify_mismatch", "--duration", str(DURATION),
+    code = run_launch(ros_node, log, DURATION, "--scenario", scenario, "--duration", str(DURATION),
                       "--record", str(run), "--no-report")
     assert code == 0, log.read_text()[-5000:]
     out = tmp_path / "identified"
@@ -35,10 +41,13 @@ def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_pa
     assert identified["x"]["gyro_bias"]["value"] == pytest.approx(-0.0017, abs=1e-4)  # angular_velocity.y
     assert identified["y"]["gyro_bias"]["value"] == pytest.approx(0.0017, abs=1e-4)  # angular_velocity.x
     for axis in ("x", "y"):
+        # the node applies a command from the instant it arrives: in lock-step, within a period
+        assert 0.0 <= identified[axis]["delay"]["value"] < 0.006
+        if not ball:  # no touch in the bag: no ball quantities
+            assert "rolling_gain" not in identified[axis] and "level_offset" not in identified[axis]
+            continue
         assert abs(identified[axis]["level_offset"]["value"]) < 5e-4
         # the least precise estimate: 7.05 to 7.28 where measured (docs/identification.md)
         assert identified[axis]["rolling_gain"]["value"] == pytest.approx(5 / 7 * 9.81, rel=0.05)
-        # the node applies a command from the instant it arrives: in lock-step, within a period
-        assert 0.0 <= identified[axis]["delay"]["value"] < 0.006
     nominal = load_plant_params(CONFIG / "plant.yaml")
     assert nominal.valve_gain != pytest.approx(truth["valve_gain"], rel=0.05)  # the test can tell them apart
