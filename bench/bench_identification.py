@@ -11,6 +11,8 @@ the settling time from a 10 cm placement (to where the ball ends) and the RMS di
 the centre over the run for the controller
 designed on the true plant (and its delay), on the identified one, and on the nominal one
 with the 10 ms guess. The experiments use tests/identification_runs.py (the tests' own).
+``--plate``: the plate-only experiment instead (the plants without a ball, the controller
+in ``mode: plate``, the same PRBS): no level offset or rolling gain to find.
 """
 
 from __future__ import annotations
@@ -42,27 +44,31 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=12.0, help="[s] of each identification experiment")
     p.add_argument("--no-closed-loop", dest="closed_loop", action="store_false",
                    help="only the identification table (the settling runs cost most of the time)")
+    p.add_argument("--plate", action="store_true", help="the plate-only experiment (no ball, mode: plate)")
     args = p.parse_args()
     print("| seed | axis | G true | G est | err | tau_v true / est [ms] | delay true / est [ms] | "
-          "gyro bias true / est [mrad/s] | level true / est [mrad] | rolling gain est (5/7 g = 7.007) | warning |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "gyro bias true / est [mrad/s] | level true / est [mrad] | rolling gain est (5/7 g = 7.007) | "
+          "max plate angle [rad] | warning |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     closed = []
     started = time.perf_counter()
     for seed in args.seeds:
         plant = random_plant(seed)
-        recorded = excited_run(plant, args.duration, seed=seed)
+        recorded = excited_run(plant, args.duration, seed=seed, ball=not args.plate)
         result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
         gains = loop_gains(plant.params)
         for i, (name, axis) in enumerate(result.items()):
             e = axis.estimates
             bias = plant.gyro_bias[1 if name == "x" else 0]
+            level = "-" if args.plate else f"{plant.level_offset[i] * 1e3:.3f} / {e['level_offset'].value * 1e3:.3f}"
+            rolling = "-" if args.plate else f"{e['rolling_gain'].value:.3f}"
+            angle = abs(recorded.run.states[:, 0, 4 + 2 * i]).max()
             print(f"| {seed} | {name} | {gains[i]:.1f} | {e['loop_gain'].value:.1f} | "
                   f"{(e['loop_gain'].value / gains[i] - 1) * 100:+.2f} % | "
                   f"{plant.params.valve_time_constant * 1e3:.2f} / {e['valve_time_constant'].value * 1e3:.2f} | "
                   f"{plant.command_delay * 1e3:.2f} / {e['delay'].value * 1e3:.2f} | "
                   f"{bias * 1e3:.3f} / {e['gyro_bias'].value * 1e3:.3f} | "
-                  f"{plant.level_offset[i] * 1e3:.3f} / {e['level_offset'].value * 1e3:.3f} | "
-                  f"{e['rolling_gain'].value:.3f} | {'yes' if axis.warnings else ''} |", flush=True)
+                  f"{level} | {rolling} | {angle:.3f} | {'yes' if axis.warnings else ''} |", flush=True)
         overlay = plant_overlay(combine([result]), NOMINAL)
         off = replace(EXCITATION, amplitude=0.0)
         if args.closed_loop:

@@ -112,9 +112,9 @@ scenarios:
                    delay.command: 0.01}
       simulator: {plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
 
-  # The plate alone (no ball; on the rig: take it off): the controller holds the plate level from
-  # the IMU (mode: plate) and adds the same PRBS. `identify` fits the loop gain, the valve lag, the
-  # delay and the gyro bias; `identify <plate bag> <ball bag>` adds the ball's quantities.
+  # The plate alone (no ball; on the rig see docs/identification.md): the controller holds the
+  # plate level from the IMU (mode: plate) and adds the same PRBS. `identify` fits the loop gain,
+  # the valve lag, the delay and the gyro bias; `identify <plate bag> <ball bag>` adds the ball's.
   identify_plate: &plate_identification
     description: no ball, plate held level from the IMU, PRBS of 0.1 V on both valves (for `identify`)
     duration: 25.0
