@@ -29,3 +29,8 @@
       valve_max_voltage: 10.0      # [V]
       # |p_A - p_B| cannot exceed the supply pressure (6 bar; DMSP-10 rated to 8 bar).
       pressure_difference_limit: 6.0e+5  # [Pa]
+      # Not in the paper: a tilt lengthens one muscle of a pair and shortens the other, so
+      # the pair is a spring, torque -k_theta theta. Tondu-Lopez (docs/model.md section 3):
+      # k_theta = 4 a (1 - eps0) p0 L^2 (pi D0^2/4) / l0, a = 3/tan^2(alpha0), here at a mean
+      # pressure p0 = 1.5 bar and a muscle length l0 = 0.2 m (DMSP-10-200). Identify yours.
+      muscle_stiffness: 38.97      # k_theta [N m/rad]

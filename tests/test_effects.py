@@ -7,7 +7,7 @@ import pytest
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.effects import PlantEffects, effect_terms, hysteresis_rate, muscle_torque
 from pamplate_sim.plant import PlantParams, derivatives_axis_first, load_plant_params
-from pamplate_sim.randomize import FIXED, sample_plants
+from pamplate_sim.randomize import FIXED, REALISTIC, sample_plants
 from pamplate_sim.sensors import ImuModel, TouchscreenModel, load_sensor_configs
 from ros_processes import CONFIG
 
@@ -33,12 +33,14 @@ def test_all_effects_off_is_the_design_model_exactly():
 
 def test_a_level_offset_moves_where_the_ball_rests():
     level = 0.01
-    plant = BatchPlant(PARAMS, np.zeros((2, 10)), effects=PlantEffects(level_offset=[[level, 0.0], [0.0, 0.0]]))
+    # without the muscles' spring, which holds the angle the IMU reads, not the tilt
+    params = replace(PARAMS, muscle_stiffness=0.0)
+    plant = BatchPlant(params, np.zeros((2, 10)), effects=PlantEffects(level_offset=[[level, 0.0], [0.0, 0.0]]))
     rates = plant.state_derivative(np.full((2, 2), NEUTRAL))
     # the level plant accelerates the ball as a plate tilted by the offset would
     tilted = np.zeros((1, 10))
     tilted[0, 4] = level
-    np.testing.assert_allclose(rates[0], BatchPlant(PARAMS, tilted).state_derivative(np.full((1, 2), NEUTRAL))[0])
+    np.testing.assert_allclose(rates[0], BatchPlant(params, tilted).state_derivative(np.full((1, 2), NEUTRAL))[0])
     np.testing.assert_array_equal(rates[1], 0.0)
 
 
@@ -51,6 +53,17 @@ def test_contraction_makes_the_pair_a_spring_of_the_tondu_lopez_stiffness():
     expected = 2 * PARAMS.lever_arm * (2 * 3e5 * area * a * (1 - PARAMS.initial_contraction)) * PARAMS.lever_arm / 0.2
     torque = muscle_torque(np.array([[0.01], [0.0]]), np.zeros((2, 1)), None, PARAMS.torque_gain, terms)
     assert torque[0, 0] == pytest.approx(-expected * 0.01)
+
+
+def test_plant_yaml_stiffness_is_the_effects_spring_at_the_middle_of_its_range():
+    # the design model's lumped spring (plant.muscle_stiffness) is the effect's Tondu-Lopez
+    # spring at the middle of REALISTIC's mean pressure and muscle length; without a muscle
+    # length the effect keeps the plant's spring (the design model)
+    middle = {name: np.mean(REALISTIC[name]) for name in ("muscle_length", "mean_pressure")}
+    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(
+        PARAMS.muscle_stiffness, rel=1e-3
+    )
+    np.testing.assert_array_equal(effect_terms(PlantEffects(), PARAMS).stiffness, PARAMS.muscle_stiffness)
 
 
 def test_hysteresis_gives_a_loop_of_the_configured_width():

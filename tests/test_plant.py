@@ -43,11 +43,14 @@ def test_equilibrium_level_centred_neutral_nothing_moves(params):
     assert np.max(np.abs(result.y)) == 0.0
 
 
-def test_energy_is_conserved_without_torque(params):
-    # dp = 0 and neutral valves keep dp = 0, so the muscles apply no torque; no friction
-    # in the model. DOP853 with rtol 1e-12, atol 1e-14 over 1 s of large motion (the
-    # plate turns by ~0.5 rad, the ball rolls ~0.3 m): the energy stays within 1e-10 of
-    # the kinetic energy it exchanges. A wrong sign in any coupling term breaks this.
+@pytest.mark.parametrize("spring", [False, True])
+def test_energy_is_conserved_without_torque(params, spring):
+    # dp = 0 and neutral valves keep dp = 0, so the muscles apply no torque but their
+    # spring's; no friction in the model. DOP853 with rtol 1e-12, atol 1e-14 over 1 s of
+    # large motion (without the spring the plate turns by ~0.5 rad, the ball rolls ~0.3 m):
+    # the energy stays within 1e-10 of the kinetic energy it exchanges. A wrong sign in any
+    # coupling term breaks this.
+    params = params if spring else replace(params, muscle_stiffness=0.0)
     x0 = np.array([0.02, 0.05, -0.03, 0.02, 0.01, -0.02, -0.005, 0.03, 0.0, 0.0])
     result = simulate(params, x0, neutral(params), 1.0, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
     states = result.sol(np.linspace(0.0, 1.0, 401)).T
@@ -55,7 +58,12 @@ def test_energy_is_conserved_without_torque(params):
     exchanged = np.ptp(total_energy(states * [0, 1, 0, 1, 0, 1, 0, 1, 0, 0], params))
     assert exchanged > 1e-3  # the test moves things
     assert np.max(np.abs(energy - energy[0])) < 1e-10 * exchanged
-    assert np.max(np.abs(states[:, 4])) > 0.3
+    if spring:  # the spring holds the plate near level, and its energy is part of the balance
+        assert np.max(np.abs(states[:, 4])) < 0.02
+        spring_energy = 0.5 * params.muscle_stiffness * (states[:, 4] ** 2 + states[:, 6] ** 2)
+        assert np.ptp(spring_energy) > 0.1 * exchanged
+    else:
+        assert np.max(np.abs(states[:, 4])) > 0.3
 
 
 def test_energy_check_detects_the_papers_eq9_spin(params):
@@ -75,6 +83,7 @@ def test_energy_check_detects_the_papers_eq9_spin(params):
 def test_positive_valve_voltage_raises_the_plus_edge(params):
     # The paper's plate has no stiffness (a double integrator driven by dp), so a small
     # step for a short time: 0.2 V for 0.1 s tilts it by a few hundredths of a radian.
+    params = replace(params, muscle_stiffness=0.0)
     for k, (_, _, i_ang, i_rate, i_dp) in enumerate((AXIS_X, AXIS_Y)):
         u = neutral(params).copy()
         u[k] += 0.2
@@ -86,6 +95,7 @@ def test_positive_valve_voltage_raises_the_plus_edge(params):
 
 
 def test_ball_rolls_downhill(params):
+    params = replace(params, muscle_stiffness=0.0)  # the plate stays where it is put
     for i_pos, i_vel, i_ang, _, _ in (AXIS_X, AXIS_Y):
         tilted = np.zeros(STATE_SIZE)
         tilted[i_ang] = 0.05  # + edge up, plate at rest
@@ -126,6 +136,7 @@ def test_numerical_jacobian_matches_closed_form(params):
 
 
 def test_papers_simplified_model_drops_only_ball_weight_couplings(params):
+    params = replace(params, muscle_stiffness=0.0)  # the paper's muscles are no spring
     a, b = linear_model(params)
     a_s, b_s = linear_model(params, simplified=True)
     assert np.array_equal(b, b_s)
@@ -158,6 +169,19 @@ def test_small_signal_response_matches_linear_model(params):
     linear = (expm(m * duration) @ np.concatenate([x0, du]))[:STATE_SIZE]
     assert np.max(np.abs(linear[[0, 2]] - x0[[0, 2]])) > 1e-3  # it moved (unstable, driven)
     np.testing.assert_allclose(nonlinear, linear, rtol=0.01, atol=1e-9)
+
+
+def test_the_muscle_spring_is_in_the_linear_model(params):
+    # theta_ddot / theta of the full model: the spring's -k / J beside the ball's m_b g r / J
+    a, _ = linear_model(params)
+    a_free, _ = linear_model(replace(params, muscle_stiffness=0.0))
+    for _, _, i_ang, i_rate, _ in (AXIS_X, AXIS_Y):
+        change = a[:, i_ang] - a_free[:, i_ang]
+        assert change[i_rate] < 0 and np.count_nonzero(change) == 2  # plate and (through c) ball
+    # the fastest open-loop poles: the spring's natural frequency sqrt(k / J_p), 45 rad/s on y
+    assert np.sqrt(params.muscle_stiffness / params.plate_inertia_y) == pytest.approx(
+        np.abs(np.linalg.eigvals(a)).max(), rel=0.05
+    )
 
 
 def test_ball_on_plate_edges(params):

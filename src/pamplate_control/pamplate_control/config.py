@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_runtime.params_files import flatten, node_key
-from pamplate_sim.plant import STATE_SIZE, PlantParams
+from pamplate_sim.plant import STATE_SIZE, PlantParams, level_offset_columns
 
 from pamplate_control import parameter_ranges
 from pamplate_control.control_loop import ControlLoop, LoopDelays
@@ -222,7 +222,9 @@ def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
     lqr = law.design
     f = config.failsafe
     max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay + config.delay.sensor
-    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age, config.disturbance)
+    estimator = KalmanEstimator(
+        lqr.a, lqr.b, config.estimator, params.gravity, max_age, config.disturbance, level_offset_columns(params)
+    )
     try:
         estimator.steady_state(config.period, tuple(estimator.rows))
     except (ValueError, np.linalg.LinAlgError) as error:

@@ -177,6 +177,7 @@ class KalmanEstimator:
         gravity: float,
         max_age: float,
         disturbance: DisturbanceConfig | None = None,
+        level_columns: np.ndarray | None = None,
     ):
         disturbance = disturbance if disturbance is not None and disturbance.enabled else None
         self.config, self.max_age, self.disturbance_config = config, max_age, disturbance
@@ -189,7 +190,10 @@ class KalmanEstimator:
         if disturbance is not None:
             variance = np.concatenate([variance, disturbance.initial_variance()])
             density = np.concatenate([density, disturbance.process_density()])
-            columns = np.column_stack([a[:, list(_ANGLE_STATES)], b])  # level acts as an angle, offset as a volt
+            # a level offset acts as an angle on gravity (pamplate_sim.plant.level_offset_columns:
+            # not on the muscles' spring; the angle's own columns without one), the offset as a volt
+            level = a[:, list(_ANGLE_STATES)] if level_columns is None else level_columns
+            columns = np.column_stack([level, b])
             a_full[:STATE_SIZE, list(DISTURBANCE)] = columns
             self._target = _steady_target(a, b, columns)
         self._scale = s = np.sqrt(variance)

@@ -23,6 +23,8 @@ departs from the paper's printed equations, is in ``docs/model.md``; in short:
   the Tondu-Lopez static force of one muscle times the lever arm. The paper's Eq. 19
   has tan^2 and sin^2 in the numerators (a muscle force ~30x too small for a
   DMSP-10) and pi/2, which counts dp as each muscle's deviation (half p_A - p_B).
+  Less ``k_theta theta`` (``muscle_stiffness``, not in the paper): the tilt lengthens one
+  muscle and shortens the other, so the pair is a spring (docs/model.md, section 3).
 * Valve and muscle pressure: first-order lag (Eq. 20),
   ``tau_v dp_dot + dp = K_v (u - u_neutral)``, with u clipped to the valve's input
   range and |dp| held within the supply pressure.
@@ -36,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -92,13 +94,19 @@ class PlantParams:
     valve_min_voltage: float = field(metadata=_doc("V", "lowest valve input; lower commands are clipped"))
     valve_max_voltage: float = field(metadata=_doc("V", "highest valve input; higher commands are clipped"))
     pressure_difference_limit: float = field(metadata=_doc("Pa", "largest |p_A - p_B| (supply pressure)"))
+    muscle_stiffness: float = field(
+        metadata=_doc("N m/rad", "k_theta, the pair's angular stiffness: torque -k_theta theta (Tondu-Lopez, >= 0)")
+    )
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = np.asarray(getattr(self, f.name), dtype=float)
             if not np.all(np.isfinite(value)):
                 raise ValueError(f"plant.{f.name} must be finite, got {value}")
-            if f.name not in ("valve_min_voltage", "valve_neutral_voltage") and np.any(value <= 0):
+            if f.name == "muscle_stiffness":
+                if np.any(value < 0):
+                    raise ValueError(f"plant.{f.name} must be >= 0, got {value}")
+            elif f.name not in ("valve_min_voltage", "valve_neutral_voltage") and np.any(value <= 0):
                 raise ValueError(f"plant.{f.name} must be positive, got {value}")
         if np.any(np.asarray(self.braid_angle) >= math.pi / 2):
             raise ValueError(f"plant.braid_angle must be below pi/2 rad, got {self.braid_angle}")
@@ -222,6 +230,7 @@ class _Constants:
     m12: np.ndarray  # -c
     m22_centred: np.ndarray  # (J_px, J_py) + J_b + m_b r^2, shape (2, *param_shape)
     torque_gain: np.ndarray
+    stiffness: np.ndarray  # [N m/rad] muscle_stiffness
     pressure_limit: np.ndarray
     valve_gain: np.ndarray
     valve_time_constant: np.ndarray
@@ -244,6 +253,7 @@ def _constants(p: PlantParams) -> _Constants:
             m12=-np.asarray(p.ball_coupling),
             m22_centred=inertia + p.ball_inertia + mb * r**2,
             torque_gain=np.asarray(p.torque_gain),
+            stiffness=np.asarray(p.muscle_stiffness, dtype=float),
             pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
             valve_gain=np.asarray(p.valve_gain, dtype=float),
             valve_time_constant=np.asarray(p.valve_time_constant, dtype=float),
@@ -301,7 +311,7 @@ def derivatives_axis_first(s: np.ndarray, u: np.ndarray, p: PlantParams, effects
     m22_centred = c.m22_centred.reshape(axes + (1,) * (s.ndim - c.m22_centred.ndim) + params_shape)
     held_dp = np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
     if effects is None:
-        torque, tilt = c.torque_gain * held_dp, ang
+        torque, tilt = c.torque_gain * held_dp - c.stiffness * ang, ang
     else:
         z = s[10:12] if effects.hysteretic else None
         torque, tilt = muscle_torque(ang, held_dp, z, c.torque_gain, effects), ang + effects.level
@@ -341,7 +351,7 @@ def total_energy(state: np.ndarray, p: PlantParams) -> np.ndarray:
         plate = 0.5 * inertia * rate**2
         ball_translation = 0.5 * mb * (vel**2 - 2.0 * r * vel * rate + (r**2 + pos**2) * rate**2)
         ball_spin = 0.5 * p.ball_inertia * (vel / r - rate) ** 2
-        potential = mb * g * (pos * np.sin(ang) + r * np.cos(ang))
+        potential = mb * g * (pos * np.sin(ang) + r * np.cos(ang)) + 0.5 * p.muscle_stiffness * ang**2
         energy = energy + plate + ball_translation + ball_spin + potential
     return energy
 
@@ -382,14 +392,21 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
                     [-p.ball_coupling, inertia + p.ball_inertia + mb * r**2],
                 ]
             )
-            # Right-hand side, linear in (pos, ang, dp): f1 = -mb g ang; f2 = K dp - mb g (pos - r ang).
-            rhs = np.array([[0.0, -mb * g, 0.0], [-mb * g, mb * g * r, p.torque_gain]])
+            # Right-hand side, linear in (pos, ang, dp): f1 = -mb g ang; f2 = K dp - k ang - mb g (pos - r ang).
+            rhs = np.array([[0.0, -mb * g, 0.0], [-mb * g, mb * g * r - p.muscle_stiffness, p.torque_gain]])
             acc = np.linalg.solve(m, rhs)
             for row, i_out in ((0, i_vel), (1, i_rate)):
                 a[i_out, i_pos], a[i_out, i_ang], a[i_out, i_dp] = acc[row]
         a[i_dp, i_dp] = -1.0 / p.valve_time_constant
         b[i_dp, k] = p.valve_gain / p.valve_time_constant
     return a, b
+
+
+def level_offset_columns(p: PlantParams) -> np.ndarray:
+    """(10, 2): what a level offset of each axis does in :func:`linear_model` (per rad).
+    Gravity sees it as plate angle (the ball rolls, its weight's lever changes), the
+    muscles' spring does not: it acts on the angle between plate and frame."""
+    return linear_model(replace(p, muscle_stiffness=0.0))[0][:, [AXIS_X[2], AXIS_Y[2]]]
 
 
 def numerical_jacobian(p: PlantParams, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
