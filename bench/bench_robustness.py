@@ -16,7 +16,8 @@ sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s ci
 The plants are drawn around the nominal plant.yaml; the controller (``--controller``,
 default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
 ``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
-parameters) in their place, with ``--design-delay`` as its command delay. Targets
+parameters) in their place, with ``--design-delay`` as its command delay and
+``--design-dead-band`` as the valves' dead band it compensates. Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -36,10 +37,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
-from pamplate_control.control_loop import LoopDelays  # noqa: E402
+from pamplate_control.control_loop import LoopDelays, ValveCompensation  # noqa: E402
 from pamplate_control.trajectories import Circle  # noqa: E402
 from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
-from pamplate_sim.randomize import sample_plants  # noqa: E402
+from pamplate_sim.randomize import REALISTIC, sample_plants  # noqa: E402
 from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
 
 PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
@@ -47,6 +48,15 @@ TOUCH, IMU = load_sensor_configs(ROOT / "config" / "simulator.yaml")
 SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 4.0, 10.0, 4.0
 BAND = 0.005  # [m] settled: within 5 mm from then on
 STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
+
+
+def bench_config(path: Path, design_delay: float, dead_band: float | None):
+    """The controller of ``path`` told what the benchmark's plants are assumed to be: the command
+    delay it designs for and the valve dead band it compensates (None: that of ``path``)."""
+    config = load_controller_config(path)
+    dead_band = config.valve.dead_band if dead_band is None else dead_band
+    return replace(config, delay=LoopDelays(design_delay, 0.0),
+                   valve=ValveCompensation(dead_band, config.valve.dead_band_smoothing))
 
 
 def error(run) -> np.ndarray:
@@ -136,19 +146,23 @@ def main() -> None:
     parser.add_argument("--controller", type=Path, default=ROOT / "config" / "controller.yaml",
                         help="controller.yaml to take the controller from")
     parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
+    parser.add_argument("--design-dead-band", type=float, default=REALISTIC["dead_band"][1],
+                        help="[V] valve dead band compensated (default: the top of REALISTIC's range: "
+                        "too much compensation costs less than too little, docs/control.md)")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
     effects = not args.no_effects
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
-    config = replace(load_controller_config(args.controller), delay=LoopDelays(args.design_delay, 0.0))
+    config = bench_config(args.controller, args.design_delay, args.design_dead_band)
     design = design_params(args.design_params)
     began, cpu = time.perf_counter(), time.process_time()
     m = measure(plants, effects, config, design)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"designed on {on} for {args.design_delay * 1e3:g} ms: {seconds:.0f} s wall, {cpu:.0f} s CPU, "
+          f"designed on {on} for {args.design_delay * 1e3:g} ms, {args.design_dead_band:g} V dead band: "
+          f"{seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
 
 

@@ -2,7 +2,7 @@
 """Which plant effect the controller does not survive: each effect of pamplate_sim.randomize's
 REALISTIC ranges alone, at the top of its range, on the nominal plant (one batch run).
 
-    python bench/robustness_effects.py [--design-delay 0.0125]
+    python bench/robustness_effects.py [--design-delay 0.0125] [--design-dead-band 0.1]
 
 One plant per effect (the muscle spring is muscle_length and mean_pressure together), all
 from 10 cm off centre for 4 s with the controller of config/controller.yaml designed for
@@ -15,13 +15,11 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from dataclasses import fields, replace
+from dataclasses import fields
 
 import numpy as np
-from bench_robustness import IMU, PARAMS, ROOT, TOUCH, error
+from bench_robustness import IMU, PARAMS, ROOT, TOUCH, bench_config, error
 from pamplate_control.closed_loop import run_rig
-from pamplate_control.config import load_controller_config
-from pamplate_control.control_loop import LoopDelays
 from pamplate_sim.effects import PlantEffects
 from pamplate_sim.randomize import REALISTIC
 
@@ -31,6 +29,8 @@ SPRING = ("muscle_length", "mean_pressure")
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay, designed for")
+    parser.add_argument("--design-dead-band", type=float,
+                        help="[V] valve dead band compensated (default: controller.yaml's)")
     args = parser.parse_args()
     groups = [(name,) for name in REALISTIC if name not in SPRING] + [SPRING]
     n = len(groups)
@@ -39,8 +39,7 @@ def main() -> None:
     for i, group in enumerate(groups):
         for name in group:
             values[name][:, i] = REALISTIC[name][1]
-    config = replace(load_controller_config(ROOT / "config" / "controller.yaml"),
-                     delay=LoopDelays(args.design_delay, 0.0))
+    config = bench_config(ROOT / "config" / "controller.yaml", args.design_delay, args.design_dead_band)
     start = np.zeros((n, 10))
     start[:, 0] = 0.1
     began = time.perf_counter()

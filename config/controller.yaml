@@ -59,6 +59,14 @@
     delay:
       command: 0.0               # [s] period to valve (USB, driver, valve electronics)
       sensor: 0.0                # [s] how much stamps lag the sample instants (driver: 0)
+    # The valves' dead band (docs/control.md, "Valve dead band"): the loop adds its half-width
+    # to the law's command in the command's direction, ramped in over the smoothing (no chatter
+    # at zero). 0 = off: the simulated valve has none, and compensating 0.1 V on a valve
+    # without one left 2.6 mm of limit cycle. Set it to your valve's (too much is milder
+    # than too little: 0.05 V short of a 0.1 V dead band left 9.5 mm).
+    valve:
+      dead_band: 0.0             # [V] half-width around neutral
+      dead_band_smoothing: 0.02  # [V]
     # Offset-free control (docs/control.md, "Offset-free control and delays"): constant
     # disturbances learnt per axis as random walks, compensated in the reference and the
     # feedforward. All 0: off (the filter without them). The valve offset's drift sets how

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pamplate_control.closed_loop import run_rig
 from pamplate_control.config import build_loop, load_controller_config
-from pamplate_control.control_loop import LoopDelays
+from pamplate_control.control_loop import NO_COMPENSATION, LoopDelays, ValveCompensation
 from pamplate_control.estimator import DisturbanceConfig
 from pamplate_control.robustness import closed_loop_matrix, spectral_radius
 from pamplate_sim.effects import PlantEffects
@@ -33,12 +33,16 @@ def error(run):
 
 def test_the_compensation_is_the_steady_state_of_the_disturbances():
     estimator = build_loop(PARAMS, CONTROLLER).estimator
-    estimator._x[12:16] = np.array([0.01, -0.02, 0.3, -0.1]) / estimator._scale[12:16]
+    level, offset = np.array([0.01, -0.02]), np.array([0.3, -0.1])
+    estimator._x[12:16] = np.concatenate([level, offset]) / estimator._scale[12:16]
     shift, u_shift = estimator.compensation()
-    # a level offset is held by tilting the plate back, a valve offset by its opposite
-    np.testing.assert_allclose(shift[[4, 6]], [-0.01, 0.02], atol=1e-12)
-    np.testing.assert_allclose(np.delete(shift, [4, 6]), 0.0, atol=1e-9)
-    np.testing.assert_allclose(u_shift, [-0.3, 0.1], atol=1e-12)
+    # a level offset is held by tilting the plate back (gravity then sees it level), against
+    # the muscles' spring, which sees the tilt; a valve offset by its opposite
+    np.testing.assert_allclose(shift[[4, 6]], -level, atol=1e-12)
+    held = -PARAMS.muscle_stiffness * level / PARAMS.torque_gain  # [Pa] K dp = k theta
+    np.testing.assert_allclose(shift[[8, 9]], held, rtol=1e-9)
+    np.testing.assert_allclose(np.delete(shift, [4, 6, 8, 9]), 0.0, atol=1e-9)
+    np.testing.assert_allclose(u_shift, -offset + held / PARAMS.valve_gain, atol=1e-12)
 
 
 def test_a_level_offset_and_a_torque_offset_leave_no_steady_state_error():
@@ -101,3 +105,28 @@ def test_twenty_milliseconds_and_a_twofold_valve_gain_error_on_the_nonlinear_pla
                   command_delay=0.02)
     assert not run.left_plate.any()
     assert error(run)[run.t >= 4.0].max() < 0.005, error(run)[run.t >= 4.0].max(axis=0)
+
+
+def test_dead_band_compensation_inverts_the_dead_band_outside_its_smoothing():
+    valve = ValveCompensation(0.1, 0.02)
+    u = np.array([-0.5, -0.02, -0.01, 0.0, 0.01, 0.3])
+    sent = valve.voltage(u)
+    np.testing.assert_allclose(sent, [-0.6, -0.12, -0.06, 0.0, 0.06, 0.4])
+    # what a valve with that dead band opens: the command, outside the ramp
+    opening = np.sign(sent) * np.maximum(np.abs(sent) - 0.1, 0.0)
+    np.testing.assert_allclose(opening[[0, 1, 5]], u[[0, 1, 5]])
+    np.testing.assert_array_equal(NO_COMPENSATION.voltage(u), u)
+    with pytest.raises(ValueError, match="dead_band_smoothing"):
+        ValveCompensation(0.1, 0.0)
+
+
+def test_a_valve_dead_band_makes_a_limit_cycle_that_its_compensation_removes():
+    # 0.1 V of dead band (the top of REALISTIC's range) on both valves, 10 cm start
+    effects = PlantEffects(dead_band=0.1)
+    means = []
+    for dead_band in (0.0, 0.1):
+        config = replace(CONTROLLER, valve=ValveCompensation(dead_band, 0.02))
+        run = run_rig(PARAMS, config, TOUCH, IMU, [start(0.1)], 4.0, seed=1, effects=effects)
+        assert not run.left_plate.any()
+        means.append(error(run)[run.t >= 3.0, 0].mean())
+    assert means[0] > 0.005 and means[1] < 0.001, means  # measured: 15 mm without, 0.3 mm with

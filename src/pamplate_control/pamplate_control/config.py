@@ -20,7 +20,7 @@ from pamplate_runtime.params_files import flatten, node_key
 from pamplate_sim.plant import STATE_SIZE, PlantParams, level_offset_columns
 
 from pamplate_control import parameter_ranges
-from pamplate_control.control_loop import ControlLoop, LoopDelays
+from pamplate_control.control_loop import ControlLoop, LoopDelays, ValveCompensation
 from pamplate_control.estimator import (
     MAX_SAMPLE_AGE,
     TABLE_SIZE,
@@ -50,6 +50,7 @@ GROUPS = {
     "estimator": EstimatorConfig,
     "failsafe": FailsafeConfig,
     "delay": LoopDelays,
+    "valve": ValveCompensation,
     "disturbance": DisturbanceConfig,
     "mpc": MpcLimits,
     "mpc.bryson": BrysonLimits,
@@ -94,6 +95,7 @@ class ControllerConfig:
     estimator: EstimatorConfig
     failsafe: FailsafeConfig
     delay: LoopDelays
+    valve: ValveCompensation
     disturbance: DisturbanceConfig
     mpc: MpcLimits
     mpc_bryson: BrysonLimits
@@ -230,4 +232,4 @@ def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
     except (ValueError, np.linalg.LinAlgError) as error:
         raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
     feedforward = feedforward_from_model(lqr.a, lqr.b)
-    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay)
+    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay, config.valve)

@@ -88,6 +88,31 @@ class LoopDelays:
                 raise ValueError(f"delay.{name} must be in [0, {MAX_DELAY}] s, got {value}")
 
 
+@dataclass(frozen=True)
+class ValveCompensation:
+    """What the loop adds to the law's command for the valves (controller.yaml ``valve.*``)."""
+
+    dead_band: float = documented("V", "valves' dead band half-width, added to the command in its direction")
+    dead_band_smoothing: float = documented("V", "command over which the dead band is ramped in (no chatter at 0)")
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"valve.{name} must be a number >= 0, got {value}")
+        if self.dead_band > 0 and self.dead_band_smoothing <= 0:
+            raise ValueError("valve.dead_band_smoothing must be positive with a dead band (a step would chatter)")
+
+    def voltage(self, u: np.ndarray) -> np.ndarray:
+        """[V off neutral] to send for the opening ``u``: u plus the dead band in its direction,
+        ramped in over |u| < dead_band_smoothing (the inverse of the dead band outside it)."""
+        if self.dead_band == 0:
+            return u
+        return u + self.dead_band * np.clip(u / self.dead_band_smoothing, -1.0, 1.0)
+
+
+NO_COMPENSATION = ValveCompensation(0.0, 0.0)
+
+
 @dataclass
 class Command:
     """The result of one period."""
@@ -122,9 +147,10 @@ class ControlLoop:
         config: failsafe.FailsafeConfig,
         use_feedforward: bool = True,
         delays: LoopDelays = LoopDelays(0.0, 0.0),
+        valve: ValveCompensation = NO_COMPENSATION,
     ):
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
-        self.config, self.use_feedforward, self.delays = config, use_feedforward, delays
+        self.config, self.use_feedforward, self.delays, self.valve = config, use_feedforward, delays, valve
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
@@ -279,11 +305,15 @@ class ControlLoop:
         law_input = LawInput(state, x_ref, u_ff, self._applied.copy(), self._preview(acting))
         output = self.law.command(law_input)
         p = self.params
-        voltage = np.clip(p.valve_neutral_voltage + output.u, p.valve_min_voltage, p.valve_max_voltage)
-        self._applied = voltage - p.valve_neutral_voltage
+        low, high = p.valve_min_voltage - p.valve_neutral_voltage, p.valve_max_voltage - p.valve_neutral_voltage
+        # the estimator's model has no dead band: it is told the opening, the valve gets the compensated command
+        self._applied = np.clip(output.u, low, high)
+        sent = self.valve.voltage(output.u)
         message = "" if self._reference_fresh(now) else "reference stale: holding its last position"
-        saturated = voltage != p.valve_neutral_voltage + output.u
-        return self._command(self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated, output)
+        saturated = (sent < low) | (sent > high)
+        return self._command(
+            self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated, output, np.clip(sent, low, high)
+        )
 
     def _fuse(self, now: float) -> str | None:
         """Fuse the pending samples; on a touchscreen jump restart the estimator and say why."""
@@ -382,10 +412,11 @@ class ControlLoop:
         mode = failsafe.MODE_WAITING if waiting else failsafe.MODE_FAILSAFE
         return self._command(self._applied, mode, faults, "; ".join(reasons), None)
 
-    def _command(self, applied, mode, faults, message, x_ref, saturated=None, law=None) -> Command:
+    def _command(self, applied, mode, faults, message, x_ref, saturated=None, law=None, sent=None) -> Command:
+        """``applied`` [V off neutral] drives the estimator; ``sent`` (default: applied) goes to the valves."""
         self._history.appendleft((self._last_step, applied.copy()))
         return Command(
-            voltage=self.params.valve_neutral_voltage + applied,
+            voltage=self.params.valve_neutral_voltage + (applied if sent is None else sent),
             saturated=np.zeros(2, bool) if saturated is None else saturated,
             mode=mode,
             faults=faults,

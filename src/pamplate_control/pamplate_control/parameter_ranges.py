@@ -51,6 +51,8 @@ CONTROLLER = {
     "failsafe.max_plate_angle": Range(1e-3, 0.5),  # [rad]
     "delay.command": Range(0.0, 0.1),  # [s] control_loop.MAX_DELAY: the command history
     "delay.sensor": Range(0.0, 0.1),  # [s]
+    "valve.dead_band": Range(0.0, 1.0),  # [V] a tenth of the valve's 5 V span
+    "valve.dead_band_smoothing": Range(0.0, 1.0),  # [V]
     "disturbance.level_drift": Range(0.0, 10.0),  # [rad/sqrt(s)] 0: not estimated
     "disturbance.input_drift": Range(0.0, 10.0),  # [V/sqrt(s)]
     "disturbance.initial_level": Range(0.0, 0.5),  # [rad]
