@@ -17,10 +17,10 @@ import numpy as np
 import yaml
 from pamplate_runtime.config import NODE_PARAMETERS
 from pamplate_runtime.params_files import flatten, node_key
-from pamplate_sim.plant import STATE_SIZE, PlantParams, linear_model
+from pamplate_sim.plant import STATE_SIZE, PlantParams, level_offset_columns, linear_model
 
 from pamplate_control import parameter_ranges
-from pamplate_control.control_loop import ControlLoop, LoopDelays
+from pamplate_control.control_loop import ControlLoop, LoopDelays, ValveCompensation
 from pamplate_control.estimator import (
     MAX_SAMPLE_AGE,
     TABLE_SIZE,
@@ -51,6 +51,7 @@ GROUPS = {
     "estimator": EstimatorConfig,
     "failsafe": FailsafeConfig,
     "delay": LoopDelays,
+    "valve": ValveCompensation,
     "disturbance": DisturbanceConfig,
     "mpc": MpcLimits,
     "mpc.bryson": BrysonLimits,
@@ -100,6 +101,7 @@ class ControllerConfig:
     estimator: EstimatorConfig
     failsafe: FailsafeConfig
     delay: LoopDelays
+    valve: ValveCompensation
     disturbance: DisturbanceConfig
     mpc: MpcLimits
     mpc_bryson: BrysonLimits
@@ -238,11 +240,15 @@ def build_loop(params: PlantParams, config: ControllerConfig) -> ControlLoop:
     f = config.failsafe
     plate = config.mode == "plate"
     max_age = max(f.touchscreen_timeout, f.imu_timeout) + config.estimator.imu_delay + config.delay.sensor
-    estimator = KalmanEstimator(lqr.a, lqr.b, config.estimator, params.gravity, max_age,
-                                None if plate else config.disturbance, ball=not plate)
+    estimator = KalmanEstimator(
+        lqr.a, lqr.b, config.estimator, params.gravity, max_age,
+        None if plate else config.disturbance, level_offset_columns(params), ball=not plate,
+    )
     try:
         estimator.steady_state(config.period, tuple(estimator.rows))
     except (ValueError, np.linalg.LinAlgError) as error:
         raise ValueError(f"estimator.*: no stationary Kalman filter for this noise model: {error}") from None
     feedforward = feedforward_from_model(*(linear_model(params) if plate else (lqr.a, lqr.b)))
-    return ControlLoop(params, law, estimator, feedforward, f, config.feedforward, config.delay, plate_only=plate)
+    return ControlLoop(
+        params, law, estimator, feedforward, f, config.feedforward, config.delay, config.valve, plate_only=plate
+    )
