@@ -7,11 +7,17 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 sys.path.insert(0, str(Path(__file__).parent))
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
+
+# No per-example time limit: hypothesis's 200 ms deadline is a wall-clock check, and at
+# load 65-80 on the 2 cores it failed examples that take 20 ms idle (speed is bench/'s).
+settings.register_profile("pamplate", deadline=None)
+settings.load_profile("pamplate")
 
 
 @pytest.fixture(autouse=True)

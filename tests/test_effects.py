@@ -56,14 +56,13 @@ def test_contraction_makes_the_pair_a_spring_of_the_tondu_lopez_stiffness():
 
 
 def test_plant_yaml_stiffness_is_the_effects_spring_at_the_middle_of_its_range():
-    # the design model's lumped spring (plant.muscle_stiffness) is the effect's Tondu-Lopez
-    # spring at the middle of REALISTIC's mean pressure and muscle length; without a muscle
-    # length the effect keeps the plant's spring (the design model)
+    # plant.yaml's figure for the lumped spring (plant.muscle_stiffness, 0 by default: the
+    # paper's model) is the effect's Tondu-Lopez spring at the middle of REALISTIC's mean
+    # pressure and muscle length; without a muscle length the effect keeps the plant's spring
     middle = {name: np.mean(REALISTIC[name]) for name in ("muscle_length", "mean_pressure")}
-    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(
-        PARAMS.muscle_stiffness, rel=1e-3
-    )
-    np.testing.assert_array_equal(effect_terms(PlantEffects(), PARAMS).stiffness, PARAMS.muscle_stiffness)
+    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(38.97, rel=1e-3)
+    sprung = replace(PARAMS, muscle_stiffness=38.97)
+    np.testing.assert_array_equal(effect_terms(PlantEffects(), sprung).stiffness, sprung.muscle_stiffness)
 
 
 def test_hysteresis_gives_a_loop_of_the_configured_width():

@@ -50,11 +50,11 @@ def test_discrete_design_is_stable_and_matches_python_control():
 def test_open_loop_is_unstable_and_feedback_has_the_stabilizing_sign():
     # the ball's weight tips the plate: poles near +-3.5 rad/s without the muscles' spring,
     # +-0.34 rad/s against it (sqrt(5/7 g m_b g / k_theta))
-    a, _ = linear_model(PARAMS)
-    assert np.linalg.eigvals(a).real.max() == pytest.approx(
-        np.sqrt(5 / 7 * PARAMS.gravity * PARAMS.ball_mass * PARAMS.gravity / PARAMS.muscle_stiffness), rel=0.05
+    sprung = replace(PARAMS, muscle_stiffness=38.97)  # Tondu-Lopez at 1.5 bar, 0.2 m (plant.yaml)
+    assert np.linalg.eigvals(linear_model(sprung)[0]).real.max() == pytest.approx(
+        np.sqrt(5 / 7 * PARAMS.gravity * PARAMS.ball_mass * PARAMS.gravity / sprung.muscle_stiffness), rel=0.05
     )
-    assert np.linalg.eigvals(linear_model(replace(PARAMS, muscle_stiffness=0.0))[0]).real.max() > 3.0
+    assert np.linalg.eigvals(linear_model(PARAMS)[0]).real.max() > 3.0  # plant.yaml: no spring
     gain = design_lqr(PARAMS, 0.005, *bryson_weights(LIMITS)).gain
     # Ball at +x: the controller raises the +x edge (voltage above neutral) so it rolls back.
     assert (-gain @ np.eye(10)[0])[0] > 0

@@ -43,6 +43,10 @@ def test_equilibrium_level_centred_neutral_nothing_moves(params):
     assert np.max(np.abs(result.y)) == 0.0
 
 
+#: [N m/rad] Tondu-Lopez at 1.5 bar and 0.2 m (plant.yaml's comment; its default is 0, the paper's)
+MUSCLE_SPRING = 38.97
+
+
 @pytest.mark.parametrize("spring", [False, True])
 def test_energy_is_conserved_without_torque(params, spring):
     # dp = 0 and neutral valves keep dp = 0, so the muscles apply no torque but their
@@ -50,7 +54,7 @@ def test_energy_is_conserved_without_torque(params, spring):
     # large motion (without the spring the plate turns by ~0.5 rad, the ball rolls ~0.3 m):
     # the energy stays within 1e-10 of the kinetic energy it exchanges. A wrong sign in any
     # coupling term breaks this.
-    params = params if spring else replace(params, muscle_stiffness=0.0)
+    params = replace(params, muscle_stiffness=MUSCLE_SPRING if spring else 0.0)
     x0 = np.array([0.02, 0.05, -0.03, 0.02, 0.01, -0.02, -0.005, 0.03, 0.0, 0.0])
     result = simulate(params, x0, neutral(params), 1.0, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
     states = result.sol(np.linspace(0.0, 1.0, 401)).T
@@ -173,6 +177,7 @@ def test_small_signal_response_matches_linear_model(params):
 
 def test_the_muscle_spring_is_in_the_linear_model(params):
     # theta_ddot / theta of the full model: the spring's -k / J beside the ball's m_b g r / J
+    params = replace(params, muscle_stiffness=MUSCLE_SPRING)
     a, _ = linear_model(params)
     a_free, _ = linear_model(replace(params, muscle_stiffness=0.0))
     for _, _, i_ang, i_rate, _ in (AXIS_X, AXIS_Y):

@@ -37,7 +37,7 @@ def test_defaults_are_the_yaml_and_descriptors_carry_units(make_node):
         assert descriptor.description.endswith(f"[{f.metadata['unit']}]")
         assert len(descriptor.description) > 10
         (bounds,) = descriptor.floating_point_range  # every plant parameter has a range
-        assert bounds.from_value < getattr(load_plant_params(CONFIG / "plant.yaml"), f.name) <= bounds.to_value
+        assert bounds.from_value <= getattr(load_plant_params(CONFIG / "plant.yaml"), f.name) <= bounds.to_value
 
 
 def test_override_is_used(make_node):
