@@ -91,10 +91,12 @@ def test_twenty_milliseconds_designed_for_survive_a_twofold_loop_gain_error():
     loop = build_loop(PARAMS, replace(CONTROLLER, delay=LoopDelays(0.02, 0.0)))
     radii = {k: spectral_radius(loop, 0.02, k) for k in (0.5, 0.7, 1.0, 1.4, 2.0)}
     assert max(radii.values()) < 1.0, radii
-    # The same linear loop with the earlier design (bryson.voltage 0.3, input drift 0.1 V/sqrt(s)): unstable at x2.
+    # The same linear loop with the earlier design (bryson.voltage 0.3, input drift 0.1 V/sqrt(s)) on the
+    # spring-free plant it was made for: unstable at x2 (against the muscles' spring it is 0.998 too).
     earlier = replace(CONTROLLER, bryson=replace(CONTROLLER.bryson, voltage=0.3),
                       disturbance=replace(CONTROLLER.disturbance, input_drift=0.1))
-    assert spectral_radius(build_loop(PARAMS, replace(earlier, delay=LoopDelays(0.02, 0.0))), 0.02, 2.0) > 1.0
+    free = replace(PARAMS, muscle_stiffness=0.0)
+    assert spectral_radius(build_loop(free, replace(earlier, delay=LoopDelays(0.02, 0.0))), 0.02, 2.0) > 1.0
 
 
 @pytest.mark.timeout(900)
