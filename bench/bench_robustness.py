@@ -146,14 +146,16 @@ def main() -> None:
     parser.add_argument("--controller", type=Path, default=ROOT / "config" / "controller.yaml",
                         help="controller.yaml to take the controller from")
     parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
-    parser.add_argument("--design-dead-band", type=float, default=REALISTIC["dead_band"][1],
-                        help="[V] valve dead band compensated (default: the top of REALISTIC's range: "
-                        "too much compensation costs less than too little, docs/control.md)")
+    parser.add_argument("--design-dead-band", type=float,
+                        help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
+                        "much compensation costs less than too little, docs/control.md; 0 with --no-effects)")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
     effects = not args.no_effects
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
+    if args.design_dead_band is None:  # the plants' valves have a dead band only with the effects
+        args.design_dead_band = REALISTIC["dead_band"][1] if effects else 0.0
     config = bench_config(args.controller, args.design_delay, args.design_dead_band)
     design = design_params(args.design_params)
     began, cpu = time.perf_counter(), time.process_time()
