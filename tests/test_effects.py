@@ -4,6 +4,7 @@ from dataclasses import fields, replace
 
 import numpy as np
 import pytest
+import yaml
 from pamplate_sim.batch import BatchPlant
 from pamplate_sim.effects import PlantEffects, effect_terms, hysteresis_rate, muscle_torque
 from pamplate_sim.plant import PlantParams, derivatives_axis_first, load_plant_params
@@ -55,13 +56,16 @@ def test_contraction_makes_the_pair_a_spring_of_the_tondu_lopez_stiffness():
     assert torque[0, 0] == pytest.approx(-expected * 0.01)
 
 
-def test_plant_yaml_stiffness_is_the_effects_spring_at_the_middle_of_its_range():
-    # plant.yaml's figure for the lumped spring (plant.muscle_stiffness, 0 by default: the
-    # paper's model) is the effect's Tondu-Lopez spring at the middle of REALISTIC's mean
+def test_the_spring_overlay_is_the_effects_spring_at_the_middle_of_its_range():
+    # config/muscle_spring.yaml's lumped spring (plant.muscle_stiffness; plant.yaml keeps 0,
+    # the paper's model) is the effect's Tondu-Lopez spring at the middle of REALISTIC's mean
     # pressure and muscle length; without a muscle length the effect keeps the plant's spring
+    overlay = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"]
+    sprung = replace(PARAMS, **overlay)
     middle = {name: np.mean(REALISTIC[name]) for name in ("muscle_length", "mean_pressure")}
-    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(38.97, rel=1e-3)
-    sprung = replace(PARAMS, muscle_stiffness=38.97)
+    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(
+        sprung.muscle_stiffness, rel=1e-3
+    )
     np.testing.assert_array_equal(effect_terms(PlantEffects(), sprung).stiffness, sprung.muscle_stiffness)
 
 
