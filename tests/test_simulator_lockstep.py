@@ -95,6 +95,18 @@ def test_the_reference_period_is_the_longer_of_its_last_two_intervals():
     assert not stream.due(0.115) and stream.due(0.120)
 
 
+def test_with_a_publisher_on_the_graph_the_first_messages_are_waited_for_too():
+    stream = PeriodicStream(expected=True)
+    assert stream.due(0.005)  # none yet: due at every boundary until the period is learnt
+    stream.give_up(0.005)
+    assert not stream.due(0.005) and stream.due(0.010)
+    stream.seen(0.010)
+    assert not stream.due(0.010) and stream.due(0.015)  # one interval is not a period yet
+    stream.seen(0.020)
+    assert not stream.due(0.025) and stream.due(0.030)  # learnt: one period after the last
+    assert not PeriodicStream().due(0.005)  # no publisher: nothing due before the period is known
+
+
 def _stamp(seconds: float) -> Time:
     ns = round(seconds * 1e9)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)

@@ -40,6 +40,10 @@ class PeriodicStream:
     last: float | None = None  # [s] stamp of the newest message
     intervals: tuple[float, ...] = ()  # [s] the last two between messages
     given_up: float | None = None  # [s] the wait for the message due by then ran out
+    #: A publisher is on the graph: before the period is known, one is due at every instant
+    #: after the last (else the first few arrive when the machine lets them, and a busy run's
+    #: controller went active at 0.11 s without the set-point a quiet run's had).
+    expected: bool = False
 
     def seen(self, stamp: float) -> None:
         if self.last is not None and stamp > self.last + STAMP_TOLERANCE:
@@ -55,7 +59,9 @@ class PeriodicStream:
         nor at an instant its wait was given up at)."""
         if self.given_up is not None and t <= self.given_up + STAMP_TOLERANCE:
             return False
-        return self.period is not None and t >= self.last + self.period - STAMP_TOLERANCE
+        if self.period is None:
+            return self.expected and (self.last is None or t > self.last + STAMP_TOLERANCE)
+        return t >= self.last + self.period - STAMP_TOLERANCE
 
     def give_up(self, t: float) -> None:
         """Stop waiting at ``t`` [s] for the message due. Not a stamp: taken as one, a period
@@ -114,9 +120,9 @@ class LockStep:
 
     @property
     def reference_due_at(self) -> float | None:
-        """[s] stamp of the set-point due next (None before its period is known)."""
+        """[s] stamp of the set-point due next (before its period is known: the boundary)."""
         period = self.reference.period
-        return None if period is None else self.reference.last + period
+        return self.time if period is None else self.reference.last + period
 
     def _over(self) -> bool:
         if not (self.waiting and self.answered) or self.reference.due(self.time):

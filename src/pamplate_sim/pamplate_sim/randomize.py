@@ -18,7 +18,9 @@ from pamplate_sim.effects import PlantEffects
 from pamplate_sim.plant import PlantParams
 
 #: Parameters not randomised: physical constants and the valve's electrical range.
-FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage")
+# muscle_stiffness too: the effects draw the spring (Tondu-Lopez from muscle_length and
+# mean_pressure) in its place, and plant.yaml's is 0 (no ratio to draw around).
+FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage", "muscle_stiffness")
 
 #: The plant.yaml parameters the sampler draws.
 RANDOMISED = tuple(f.name for f in fields(PlantParams) if f.name not in FIXED)

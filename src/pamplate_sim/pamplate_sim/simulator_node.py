@@ -106,7 +106,7 @@ class SimulatorNode(Node):
         )
         if self.lockstep is not None:
             self.create_timer(LOCKSTEP_POLL, self._on_lockstep_timer)
-            self.create_subscription(
+            self._reference_sub = self.create_subscription(
                 topics.REFERENCE.type, topics.REFERENCE.name, self._on_reference, topics.REFERENCE.qos
             )
         elif not self.runs_flat_out:
@@ -204,6 +204,9 @@ class SimulatorNode(Node):
 
     def _lockstep_go(self) -> None:
         """The next control period: integrate to its end, publish, wait for the answer."""
+        stream = self.lockstep.reference
+        if stream.period is None:  # until it is learnt, wait for set-points if a reference is there
+            stream.expected = self.count_publishers(self._reference_sub.topic_name) > 0
         self._advance(self.lockstep.next_boundary(time.monotonic()), integrate=True)
 
     def step(self) -> None:
