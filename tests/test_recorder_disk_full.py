@@ -2,7 +2,9 @@
 filesystem: a 2 MiB tmpfs mounted for the test (root), most of it taken by a filler file.
 
 Full disk: the recorder stops recording, says so once (no traceback), completes what it
-has with metadata, exits non-zero; another node of the graph runs on. Recover: a bag
+has with metadata, exits non-zero; another node of the graph runs on. A disk filled to
+its last byte while a bag is open still lets that bag complete (the writer's reserve).
+Recover: a bag
 whose recorder was SIGKILLed is completed in place with a few kilobytes free, after its
 folder was renamed.
 """
@@ -18,8 +20,9 @@ from pathlib import Path
 
 import pamplate_topics
 import pytest
-from pamplate_bringup.bag_writer import recover
-from ros_processes import alive, isolated_env, start, stop, wait_for
+from pamplate_bringup.bag_writer import RESERVE_FILE, BagWriter, RecordingFailed, offered_qos, recover, typestore_with
+from rclpy.serialization import serialize_message
+from ros_processes import alive, isolated_env, share, start, stop, wait_for
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -86,9 +89,26 @@ def test_a_full_disk_stops_the_recording_cleanly_and_the_graph_goes_on(ros_node,
     text = log.read_text()
     assert text.count("recording stopped") == 1 and "No space left on device" in text, text[-3000:]
     assert "Traceback" not in text, text[-3000:]
-    assert (bag / "metadata.yaml").is_file()
+    assert (bag / "metadata.yaml").is_file(), text[-3000:]
     recorded = sequences(bag)
     assert len(recorded) > 500 and recorded == sorted(recorded)
+
+
+def test_a_bag_completes_on_a_disk_filled_to_its_last_byte_while_it_was_open(small_disk):
+    writer = BagWriter(small_disk / "bag", typestore_with([("pamplate_msgs", share("pamplate_msgs") / "msg")]),
+                       chunk_period=1e-3)
+    topic = pamplate_topics.VALVE_COMMAND
+    connection = writer.add_topic(topic.name, "pamplate_msgs/msg/ValveCommand", [offered_qos(topic.qos)])
+    data = serialize_message(topic.type(sequence=1, valve_x=5.0, valve_y=5.0))
+    writer.write(connection, 1, data)
+    writer.flush()
+    fill(small_disk, leave=0)
+    with pytest.raises(RecordingFailed):  # noqa: PT012 (the chunk that does not fit fails in write or flush)
+        for stamp in range(2, 100_000):
+            writer.write(connection, stamp, data)
+    recovery = writer.salvage()
+    assert recovery.message_count >= 1 and (small_disk / "bag" / "metadata.yaml").is_file()
+    assert not (small_disk / "bag" / RESERVE_FILE).exists()
 
 
 def test_recover_works_in_place_with_little_space_on_a_renamed_folder(ros_node, small_disk, tmp_path):

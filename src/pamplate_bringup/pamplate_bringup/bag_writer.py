@@ -7,7 +7,9 @@ closes the chunk and flushes the file every ``chunk_period`` instead. After a SI
 everything up to the last closed chunk is on disk and :func:`recover` turns it into a
 complete bag again, in place. A full disk (any OSError of the file) raises
 :class:`RecordingFailed` from ``write``/``flush``; :meth:`BagWriter.salvage` then
-cuts the file back to its last flushed chunk and recovers it.
+cuts the file back to its last flushed chunk and recovers it. Completing a bag needs a
+few kilobytes (metadata.yaml) that a full disk may not have, even after the cut: the
+writer holds them in a reserve file from the start and frees it first.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ from rosbags.typesys.store import Typestore
 EXPERIMENT_KEY = "pamplate.experiment"
 #: File next to metadata.yaml with the same configuration, written as soon as the bag opens.
 EXPERIMENT_FILE = "experiment.yaml"
+#: Space taken when the bag opens and freed to complete it (metadata.yaml, MCAP footer).
+RESERVE_FILE = ".completion-reserve"
+RESERVE_BYTES = 64 * 1024
 _MAGIC = b"\x89MCAP0\r\n"
 _FOOTER = 0x02
 #: MCAP data-end record (crc 0: not computed) and a footer that says "no summary section".
@@ -96,6 +101,7 @@ class BagWriter:
         for key, value in (custom_data or {}).items():
             self._writer.set_custom_data(key, value)
         self._writer.open()
+        _reserve(self.path / RESERVE_FILE)
         self._writer.storage.bio.flush()
         self._flushed_size = self._writer.storage.bio.tell()  # the file's length after the last good flush
         self._last_flush = time.monotonic()
@@ -147,6 +153,20 @@ class BagWriter:
         """Write the summary section and metadata.yaml: a complete bag."""
         if self._writer.storage is not None:
             self._writer.close()
+            _release(self.path)
+
+
+def _reserve(path: Path) -> None:
+    """Allocate RESERVE_BYTES for ``path`` (OSError now, not at the end, when the disk lacks them)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    try:
+        os.posix_fallocate(fd, 0, RESERVE_BYTES)
+    finally:
+        os.close(fd)
+
+
+def _release(bag: Path) -> None:
+    (bag / RESERVE_FILE).unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -197,6 +217,7 @@ def recover(bag: Path | str) -> Recovery:
     if is_complete(bag):
         raise ValueError(f"{bag} is a complete bag (it has metadata.yaml); nothing to recover")
     path = mcap_file(bag)
+    _release(bag)
     end = _complete_records_end(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
