@@ -47,6 +47,8 @@ def main() -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_node()
     rclpy.try_shutdown()
+    if not answered:
+        print(f"join_and_leave {args.kind}: no answer within {args.timeout} s", file=sys.stderr)
     return 0 if answered else 1
 
 

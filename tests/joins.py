@@ -248,12 +248,13 @@ def run_with_joins(
         first = len(run.touch), len(run.imu), len(run.ticks)
         began = time.monotonic()
         while run.joins < joins or time.monotonic() - began < seconds:
-            run.answered += sum(1 for p in joiners if p.poll() == 0)
-            joiners = [p for p in joiners if p.poll() is None]
+            answered, joiners = reap(joiners)
+            run.answered += answered
             if run.joins < joins and len(joiners) < at_once:
                 kind = KINDS[run.joins % len(KINDS)]
                 command = [sys.executable, str(JOINER), kind, "--timeout", str(answer_timeout)]
-                joiners.append(subprocess.Popen(command, env=env))
+                with open(log_dir / f"joiner_{run.joins}_{kind}.log", "wb") as log:
+                    joiners.append(subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT))
                 run.joins += 1
             time.sleep(0.02)
         for p in joiners:
@@ -271,6 +272,13 @@ def run_with_joins(
     del run.touch[: first[0]], run.imu[: first[1]], run.ticks[: first[2]], run.modes[: first[2]]
     assert codes == [0, 0, 0], codes
     return run
+
+
+def reap(joiners: list[subprocess.Popen]) -> tuple[int, list[subprocess.Popen]]:
+    """(how many of the finished joiners were answered, those still running): each polled once,
+    so that one ending between two polls is neither lost nor counted twice."""
+    codes = [(p, p.poll()) for p in joiners]
+    return sum(code == 0 for _, code in codes), [p for p, code in codes if code is None]
 
 
 def _spin(executor, done: threading.Event) -> None:

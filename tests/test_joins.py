@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from joins import gap_intervals, run_fresh, shared_with_ticks, stolen_during, stolen_per_cpu
+from joins import gap_intervals, reap, run_fresh, shared_with_ticks, stolen_during, stolen_per_cpu
 from pamplate_runtime.blocking import BlockedTime
 from ros_processes import STARTUP, isolated_env
 
@@ -48,7 +48,8 @@ JOINS, AT_ONCE, ANSWER_TIMEOUT = 6, 3, 240.0
 def test_joining_tools_do_not_block_the_simulators_publishing(tmp_path):
     run = run_fresh(isolated_env(), tmp_path, joins=JOINS, seconds=0.0, at_once=AT_ONCE, answer_timeout=ANSWER_TIMEOUT)
     assert run.publish_blocked_max < BLOCKED_LIMIT, f"{run.publish_blocked_max * 1e3:.1f} ms"
-    assert run.answered == run.joins == JOINS  # tools with Fast DDS's defaults still reach the nodes
+    said = "".join(f"{log.name}: {log.read_text()[-500:]}\n" for log in sorted(tmp_path.glob("joiner_*.log")))
+    assert run.answered == run.joins == JOINS, said  # tools with Fast DDS's defaults still reach the nodes
 
 
 @pytest.mark.parametrize(
@@ -211,3 +212,21 @@ def parent(pid: int) -> int:
         return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
     except OSError:
         return 1
+
+
+class _EndsBetweenPolls:
+    """A joiner still running at its first poll, answered (exit 0) from the second on."""
+
+    def __init__(self) -> None:
+        self.polls = 0
+
+    def poll(self) -> int | None:
+        self.polls += 1
+        return None if self.polls == 1 else 0
+
+
+def test_a_joiner_that_ends_while_being_polled_is_counted_once():
+    joiner = _EndsBetweenPolls()
+    answered, running = reap([joiner])
+    assert (answered, running) == (0, [joiner])
+    assert reap(running) == (1, [])
