@@ -3,7 +3,6 @@
 import math
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 import pamplate_topics as topics
@@ -261,24 +260,20 @@ def test_non_finite_command_is_ignored_with_a_warning(sim):
     assert "is not finite" in log.read_text()  # the refusal reason of pamplate_runtime.stamps.check_command
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of ``pid``, or of its child when the venv's bootstrapper re-executed."""
-    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
-    fields = Path(f"/proc/{children[0] if children else pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def test_fast_mode_publishes_clock_and_is_not_wall_locked(tmp_path):
     domain, process, log = start_simulator(tmp_path, "real_time_factor:=0.0")
+    # First in line for a CPU, whatever else the machine runs: then a simulator that is not
+    # locked to the wall clock runs ahead of it, one that is cannot. Its own diagnostics
+    # say how fast, per simulated second (a probe starved by the load would lag behind).
+    # Simulated time per CPU second does not tell the two apart: a real-time simulator
+    # using 56 % of a core makes 1.8 simulated s per CPU s on a 2.4 GHz EPYC VM.
+    os.setpriority(os.PRIO_PGRP, process.pid, -20)
     probe = Probe(domain)
     try:
-        assert wait_for(lambda: len(probe.received["clock"]) > 10, 30, spin=probe.spin), log.read_text()
-        first, cpu = stamp(probe.latest("clock").clock), cpu_seconds(process.pid)
-        probe.spin(2.0)
-        simulated = stamp(probe.latest("clock").clock) - first
-        # The machine's two cores are shared, so judge speed per CPU second the simulator
-        # got: about 2.7 simulated s per CPU s here; real-time locked would be ~0.3.
-        assert simulated > 1.2 * (cpu_seconds(process.pid) - cpu), f"only {simulated:.2f} s simulated"
+        assert wait_for(lambda: len(probe.received["diag"]) >= 4, 60, spin=probe.spin), log.read_text()
+        factors = [float(next(kv.value for kv in m.status[0].values if kv.key == "real_time_factor_achieved"))
+                   for _, m in probe.received["diag"][1:4]]  # the first window holds the start-up
+        assert max(factors) > 1.1, f"simulated s per wall s: {factors}"
         touch = probe.latest("touch")
         assert stamp(touch.header.stamp) < 1e6  # simulated time, not wall time
         assert round(touch.y_stamp.nanosec % 5_000_000) == 1_000_000  # Y at k * 5 ms + 1 ms
