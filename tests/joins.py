@@ -18,6 +18,7 @@ the benchmark runs every graph from a fresh process.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import multiprocessing
 import os
 import signal
@@ -293,6 +294,16 @@ def run_fresh(env: dict[str, str], log_dir: Path, joins: int, seconds: float, **
         return pool.apply(run_with_joins, (env, log_dir, joins, seconds), options)
 
 
+#: [s] an unwind still going after this prints every thread's stack (an interrupted run once
+#: took over 280 s to end on CI, at load, and left no trace of where).
+UNWIND_TRACE_AFTER = 60.0
+
+
 def _exit_on_sigterm() -> None:
     """The pool ends its worker with SIGTERM (a timeout, Ctrl-C): unwind, so that the run stops its nodes."""
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+
+    def unwind(*_) -> None:
+        faulthandler.dump_traceback_later(UNWIND_TRACE_AFTER)
+        sys.exit(1)
+
+    signal.signal(signal.SIGTERM, unwind)

@@ -152,7 +152,8 @@ from ros_processes import STARTUP, isolated_env
 from test_joins import graph_processes
 env = isolated_env()
 print(env["ROS_DOMAIN_ID"], flush=True)
-import threading
+import faulthandler, threading
+faulthandler.dump_traceback_later(200)  # every thread's stack, should the run not end (the test gives 280 s)
 def cut_short():
     deadline = time.monotonic() + 240
     while not graph_processes(env["ROS_DOMAIN_ID"]) and time.monotonic() < deadline:
