@@ -169,8 +169,13 @@ def valve_rate(dp: np.ndarray, target: np.ndarray, c, e: EffectTerms) -> np.ndar
     rate = (target - dp) / c.valve_time_constant
     if e.rate_limited:  # minimum/maximum: np.clip's result at a fraction of its overhead
         rate = np.minimum(np.maximum(rate, -e.max_rate), e.max_rate)
-    held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
-    return np.where(held, 0.0, rate)
+    return held_at_limit(dp, rate, c.pressure_limit)
+
+
+def held_at_limit(dp: np.ndarray, rate: np.ndarray, limit) -> np.ndarray:
+    """``rate`` of the pressure difference, 0 where ``dp`` is at its limit and the rate
+    would push it further (the same sign: rate dp > 0)."""
+    return np.where((np.abs(dp) >= limit) & (rate * dp > 0), 0.0, rate)
 
 
 def hysteresis_rate(z: np.ndarray, dp_rate: np.ndarray, e: EffectTerms) -> np.ndarray:

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pamplate_sim.effects import hysteresis_rate, muscle_torque, valve_rate, valve_target
+from pamplate_sim.effects import held_at_limit, hysteresis_rate, muscle_torque, valve_rate, valve_target
 
 #: State vector order (the paper's Eq. 23).
 STATE_NAMES = (
@@ -279,8 +279,7 @@ def _pressure_rate(dp: np.ndarray, u: np.ndarray, c: _Constants) -> np.ndarray:
     # minimum/maximum, not np.clip: the same result at a fraction of the call overhead.
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max)
     rate = (c.valve_gain * (u - c.valve_neutral) - dp) / c.valve_time_constant
-    held = ((dp >= c.pressure_limit) & (rate > 0)) | ((dp <= -c.pressure_limit) & (rate < 0))
-    return np.where(held, 0.0, rate)
+    return held_at_limit(dp, rate, c.pressure_limit)
 
 
 def _axis_first(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -270,8 +270,8 @@ class SimulatedRig:
             values = [r.x, r.y] if r.touching[0] else []
         else:
             values = [sample.reading.gyro, sample.reading.accel, sample.state]
-        finite = all(np.all(np.isfinite(v)) for v in (self.plant.state, *values))
-        possible = np.all(np.abs(self.plant.state[:, 8:10]) <= 2 * self.params.pressure_difference_limit)
+        finite = all(np.isfinite(v).all() for v in (self.plant.state, *values))  # .all(): np.all's overhead
+        possible = (np.abs(self.plant.state[:, 8:10]) <= 2 * self.params.pressure_difference_limit).all()
         if finite and possible and self.diverged is None:
             return True
         if self.diverged is None:

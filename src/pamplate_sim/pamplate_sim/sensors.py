@@ -139,7 +139,10 @@ class TouchscreenModel:
         c = self.config
         ideal = c.adc_max_counts / 2 + gain * c.adc_max_counts * position / size + offset
         samples = np.rint(ideal[:, None] + c.noise_counts * self.rng.standard_normal((self.n, c.median_samples)))
-        return np.median(np.clip(samples, 0, c.adc_max_counts), axis=1).astype(np.int64)
+        # The median from a sort: np.median's own overhead was a tenth of the real-time simulator's CPU.
+        ordered = np.sort(np.clip(samples, 0, c.adc_max_counts), axis=1)
+        middle = (ordered[:, (c.median_samples - 1) // 2] + ordered[:, c.median_samples // 2]) / 2
+        return middle.astype(np.int64)
 
     def to_metres(self, counts: np.ndarray, size) -> np.ndarray:
         """The nominal calibration: counts back to metres from the plate centre."""
@@ -195,8 +198,16 @@ def specific_force(state: np.ndarray, state_dot: np.ndarray, gravity, mount: np.
     up = np.stack([np.sin(ang_x), np.sin(ang_y) * np.cos(ang_x), np.cos(ang_y) * np.cos(ang_x)], axis=1)
     omega = plate_angular_velocity(state)
     alpha = plate_angular_acceleration(state, state_dot)
-    motion = np.cross(alpha, mount) + np.cross(omega, np.cross(omega, mount))
+    mount = np.asarray(mount)
+    motion = _cross(alpha, mount) + _cross(omega, _cross(omega, mount))
     return g[..., None] * up + motion
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of rows (N, 3) and (3,) or (N, 3): np.cross's axis handling cost ten times this
+    arithmetic for one plant (a seventh of the real-time simulator's CPU)."""
+    a1, a2, a3, b1, b2, b3 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
 
 
 class ImuModel:
