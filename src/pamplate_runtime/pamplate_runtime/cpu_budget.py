@@ -3,9 +3,12 @@
 A SCHED_FIFO thread that never blocks keeps every normally scheduled process off its
 core (RT throttling leaves them 5 %), and threads of the same priority on it as well:
 signals go unhandled, a ``ros2 param get`` waits for minutes. A node whose loop keeps
-up sleeps most of each period (measured on the loaded 2-core VM: simulator 33-41 %,
-controller 17-21 % of a core), so a process busier than ``share`` of a core for
+up sleeps part of each period; one that cannot keep up never sleeps and runs into RT
+throttling (95 % of each second). A process busier than ``share`` of a core for
 ``windows`` consecutive windows is overrunning, and had better give its priority up.
+The share is not a machine's measured load: the simulator used 33-41 % of a core on one
+VM and 63-75 % (86-89 % beside its graph) on one that runs the same code half as fast,
+and was demoted there at the former 80 % while it kept up.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ import os
 import time
 from collections.abc import Callable
 
-#: [-] of one core: twice the busiest node's measured share.
-SHARE = 0.8
+#: [-] of one core: a loop still sleeping a tenth of the time keeps up.
+SHARE = 0.9
 WINDOW = 1.0  # [s]
 WINDOWS = 3
 
