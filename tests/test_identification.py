@@ -37,15 +37,18 @@ from pamplate_control.config import design
 from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
 from pamplate_control.failsafe import MODE_ACTIVE
 from pamplate_control.identification import (
+    AXES,
     Recording,
     combine,
     identify,
     lag_integral,
     loop_gains,
     plant_overlay,
+    tilt_gains,
     weighted_mean,
 )
 from pamplate_control.law import LawInput, LqrLaw
+from ros_processes import CONFIG
 
 #: Seeds of plants whose experiment stays in the linear range (|theta| < 0.1 rad).
 SEEDS = (1, 3)
@@ -140,6 +143,42 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed, ball):
             continue
         assert abs(e["level_offset"].value - plant.level_offset[i]) < 5e-4, name
         assert e["rolling_gain"].value == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"]), name
+
+
+#: [N m/rad] the shipped spring overlay's muscle stiffness (the Tondu-Lopez pair at mid-range).
+SPRING = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"][
+    "muscle_stiffness"]
+
+
+def true_tilt_gains(params, ball: bool) -> np.ndarray:
+    """(x, y) d theta_ddot / d theta of the plant: the linear model's, or -k_theta / J without a ball."""
+    if ball:
+        return tilt_gains(params)
+    return -params.muscle_stiffness / np.array([params.plate_inertia_x, params.plate_inertia_y])
+
+
+@pytest.mark.parametrize("ball", [True, False], ids=["ball", "plate"])
+def test_the_muscles_stiffness_is_recovered_and_its_absence_too(ball):
+    """The spring (-1120 / -2808 1/s^2 on plant 1: a 5-8 Hz plate) within 10 % (measured 1-5 %),
+    and so the overlay's muscle stiffness; the randomised plants have none, and the fit must
+    say so (within 5 % of the spring's). The controller is designed with the spring overlay:
+    the springless design lost the plate (1 rad) and the ball on this plant."""
+    plant = random_plant(SEEDS[0])
+    plant = replace(plant, params=replace(plant.params, muscle_stiffness=SPRING))
+    recorded = excited_run(plant, DURATION, seed=SEEDS[0], ball=ball,
+                           design=replace(NOMINAL, muscle_stiffness=SPRING))
+    result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+    springless = experiment(SEEDS[0], ball)
+    for i, name in enumerate(AXES):
+        assert not result[name].warnings, name
+        spring = true_tilt_gains(plant.params, ball)[i]
+        assert result[name].estimates["tilt_gain"].value == pytest.approx(spring, rel=0.10), name
+        none = true_tilt_gains(springless[0].params, ball)[i]
+        assert abs(springless[2][name].estimates["tilt_gain"].value - none) < 0.05 * abs(spring), name
+    estimates = {name: axis.estimates for name, axis in result.items()}
+    assert plant_overlay(estimates, plant.params).muscle_stiffness.value == pytest.approx(SPRING, rel=0.10)
+    assert plant_overlay({n: a.estimates for n, a in springless[2].items()}, NOMINAL).params.muscle_stiffness < \
+        0.05 * SPRING
 
 
 def test_an_experiment_beyond_the_linear_range_is_flagged():

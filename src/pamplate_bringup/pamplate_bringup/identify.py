@@ -80,6 +80,8 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
         f"(identified loop gain / the base's, per axis: {overlay.gain_mismatch[0]:.4f}, {overlay.gain_mismatch[1]:.4f} "
         f"of this overlay's; far from 1: the base's geometry or masses are off)",
         f"# valve_time_constant = {overlay.valve_time_constant.value:.6g} +- {overlay.valve_time_constant.std:.2g} s",
+        f"# muscle_stiffness = {overlay.muscle_stiffness.value:.6g} +- {overlay.muscle_stiffness.std:.2g} N m/rad "
+        "(from the axes' tilt_gain on the base's inertia; written as 0 if below)",
         "# Estimates plant.yaml has no key for (identified.yaml has them all):",
     ]
     for axis, values in estimates.items():
@@ -87,6 +89,7 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
     body = {"/**": {"ros__parameters": {"plant": {
         "valve_gain": float(overlay.valve_gain.value),
         "valve_time_constant": float(overlay.valve_time_constant.value),
+        "muscle_stiffness": float(overlay.params.muscle_stiffness),
     }}}}
     return "\n".join(lines) + "\n" + yaml.safe_dump(body, sort_keys=False)
 

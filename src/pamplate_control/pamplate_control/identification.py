@@ -8,13 +8,15 @@ docs/model.md with the ball's weight kept as a measured input:
   ``theta_acc = I / k - (b / k) t + c`` with ``I = int w_m dt`` (linear least squares;
   the noisy accelerometer is the dependent variable), gives k, b and the absolute angle
   ``theta = (I - b t - c') / k`` without the accelerometer's noise.
-* **Plate**: ``theta_ddot = G q + c_x x + a_0`` with the valve lag
+* **Plate**: ``theta_ddot = G q + c_x x + c_th theta + a_0`` with the valve lag
   ``tau_v q_dot + q = u(t - d) - u_0``: G = K K_v / J [rad/s^2/V] the loop gain, tau_v the
   valve time constant, d the delay from a command's stamp to its acting on the valve
-  (transport, driver, valve electronics), c_x the ball's weight, a_0 a
-  torque offset. Integrated over windows of ``window`` seconds, each with its own initial
-  rate (which also takes the gyro bias): ``w_m / k = w_0 + G Q(t) + c_x X(t) + a_0 t`` with
-  ``Q = int q``, ``X = int x``. For given (tau_v, d) that is linear in the rest, so
+  (transport, driver, valve electronics), c_x the ball's weight, c_th the tilt's own
+  torque (the muscles' stiffness, ``-k_theta / J`` on the plate alone), a_0 a torque
+  offset. Integrated over windows of ``window`` seconds, each with its own initial
+  rate (which also takes the gyro bias): ``w_m / k = w_0 + G Q(t) + c_x X(t) + c_th Th(t)
+  + a_0 t`` with ``Q = int q``, ``X = int x``, ``Th = int theta`` (theta from the gyro, so
+  already through the IMU's low-pass). For given (tau_v, d) that is linear in the rest, so
   ``scipy.optimize.least_squares`` searches (tau_v, d) only (variable projection), with
   the linear parameters solved in each evaluation; q follows the exact solution of the lag
   between the commands (piecewise constant), so the cost is smooth in d.
@@ -113,6 +115,7 @@ UNITS = {
     "gyro_scale": "-",
     "ball_weight": "rad/s^2/m",  # c_x, the ball's weight on the plate
     "torque_offset": "rad/s^2",  # a_0
+    "tilt_gain": "1/s^2",  # c_th = d theta_ddot / d theta (linear_model's A[5, 4], A[7, 6])
     "rolling_gain": "m/s^2/rad",  # a_r
     "level_offset": "rad",
     "rolling_lever": "m",  # k_c
@@ -214,16 +217,18 @@ def lowpass(t: np.ndarray, values: np.ndarray, cutoff: float) -> np.ndarray:
 
 
 def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: float, ball_x, window: float,
-               neutral: float, cutoff: float):
-    """The plate's fit over the IMU samples ``rows``; the lag and the low-pass run over the
-    whole recording (from its first command), so that they start in the right state."""
+               neutral: float, cutoff: float, theta: np.ndarray):
+    """The plate's fit over the IMU samples ``rows`` (``theta`` the angle there); the lag and
+    the low-pass run over the whole recording (from its first command), so that they start
+    in the right state."""
     t = rec.imu_t
     rate = (sign * rec.gyro[:, AXES_BY_INDEX[axis]] / k)[rows]
     ids = _window_ids(t[rows], window)
     y = _demean(rate, ids)
     u = rec.valve[:, axis] - neutral
     fixed = [t - t[0]] + ([] if ball_x is None else [_cumulative(t, ball_x)])
-    fixed = _demean(lowpass(t, np.column_stack(fixed), cutoff)[rows], ids)
+    fixed = _demean(np.column_stack([lowpass(t, np.column_stack(fixed), cutoff)[rows],
+                                     _cumulative(t[rows], theta)]), ids)
 
     def regressors(p):
         big_q = lowpass(t, lag_integral(rec.valve_t, u, p[0], p[1], t), cutoff)[rows]
@@ -309,7 +314,7 @@ def identify_axis(
     with_ball = ball and np.count_nonzero(rec.touching & touch_rows) > 100
     ball_x = np.interp(t, rec.touch_t[rec.touching], rec.touch[rec.touching, index]) if with_ball else None
     (tau, delay), (tau_std, delay_std), coef, coef_std, plate = _plate_fit(rec, rows, index, sign, k, ball_x,
-                                                                        window, neutral, gyro_cutoff)
+                                                                        window, neutral, gyro_cutoff, theta)
     estimates = {
         "loop_gain": Estimate(coef[0], math.hypot(coef_std[0], abs(coef[0]) * k_est.std / k)),
         "valve_time_constant": Estimate(tau, tau_std),
@@ -318,6 +323,7 @@ def identify_axis(
         "gyro_bias": Estimate(sign * b, b_est.std),
         "gyro_scale": Estimate(k - 1.0, k_est.std),
         "torque_offset": Estimate(coef[1], coef_std[1]),
+        "tilt_gain": Estimate(coef[-1], coef_std[-1]),
     }
     ball_fit = None
     if with_ball:
@@ -365,6 +371,12 @@ def weighted_mean(estimates: list[Estimate]) -> Estimate:
                     float(1.0 / math.sqrt(weights.sum())))
 
 
+def tilt_gains(params: PlantParams) -> np.ndarray:
+    """(2,) d theta_ddot / d theta (x, y) of the linear model of ``params``: the muscles' stiffness."""
+    a, _ = linear_model(params)
+    return np.array([a[5, 4], a[7, 6]])
+
+
 def loop_gains(params: PlantParams) -> np.ndarray:
     """(2,) G = theta_ddot per volt off neutral in steady state (x, y) of the linear model of ``params``."""
     a, _ = linear_model(params)
@@ -375,9 +387,10 @@ def loop_gains(params: PlantParams) -> np.ndarray:
 class Overlay:
     """What plant.yaml can hold of the estimates, on top of ``base``."""
 
-    params: PlantParams  # base with valve_gain and valve_time_constant identified
+    params: PlantParams  # base with valve_gain, valve_time_constant and muscle_stiffness identified
     valve_gain: Estimate  # [Pa/V]
     valve_time_constant: Estimate  # [s]
+    muscle_stiffness: Estimate  # [N m/rad]
     command_delay: Estimate  # [s] for controller.yaml delay.command
     gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
 
@@ -386,7 +399,8 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     """plant.yaml has one valve gain and one time constant for both axes: the gain that fits
     both loop gains best in the log (their geometric mean, the geometry of ``base`` kept:
     J and K come from measured lengths and masses), the time constant and the delay as
-    inverse-variance means of the axes."""
+    inverse-variance means of the axes, and so the muscle stiffness that the axes' tilt gains
+    give on the base's inertia (0 when they give less: the plant has no negative spring)."""
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
     gain_std = np.array([estimates[n]["loop_gain"].std for n in AXES])
     ratio = gains / loop_gains(base)
@@ -395,6 +409,12 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
                           base.valve_gain * scale * 0.5 * float(np.hypot(*(gain_std / gains))))
 
     tau, delay = (weighted_mean([estimates[n][q] for n in AXES]) for q in ("valve_time_constant", "delay"))
-    params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value)
-    return Overlay(params, valve_gain, tau, delay, gains / loop_gains(params))
+    springless = tilt_gains(replace(base, muscle_stiffness=0.0))
+    per_unit = tilt_gains(replace(base, muscle_stiffness=1.0)) - springless  # [1/s^2 per N m/rad]
+    stiffness = weighted_mean([
+        Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
+                 estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES)])
+    params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value,
+                     muscle_stiffness=max(stiffness.value, 0.0))
+    return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params))
 
