@@ -84,7 +84,7 @@ def test_without_a_binding_limit_the_closed_form_is_the_solvers_optimum():
 
     law_input = LawInput(x0, X0, U0, U0, stepping)
     closed = law.command(law_input)
-    solved = law._solve(law_input, *law._prepare(law_input), 0.0)
+    solved = law._command(law_input, closed_form=False, budget=1.0)
     assert closed.iterations == 0 and solved.iterations > 0  # no solve, and a solve
     np.testing.assert_allclose(closed.u, solved.u, atol=1e-4)  # [V]
     assert not closed.constraint_active and not solved.constraint_active and not solved.fell_back
@@ -162,13 +162,15 @@ def test_a_ctrl_c_during_a_solve_reaches_the_process():
     import signal
     import threading
 
-    law = mpc_law(tolerance=1e-12)  # a solve that runs to OSQP's iteration limit
+    # a solve that runs to OSQP's iteration limit, long (0.1 s or more) against the timer's
+    # 10 ms on a busy machine (a 30-period axis's solve, 60 ms, ended before it once)
+    law = mpc_law(tolerance=1e-12, horizon=100)
     x0 = np.zeros(10)
     x0[0] = 0.1
     seen = []
     previous = signal.signal(signal.SIGINT, lambda *_: seen.append(True))
     try:
-        threading.Timer(0.002, signal.raise_signal, (signal.SIGINT,)).start()
+        threading.Timer(0.01, signal.raise_signal, (signal.SIGINT,)).start()
         out = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
     finally:
         signal.signal(signal.SIGINT, previous)
@@ -191,6 +193,15 @@ def test_a_bad_design_is_refused_with_the_reason(change, reason):
     with pytest.raises(ValueError, match=reason):
         config = replace(CONFIG_MPC, **{k: replace(getattr(CONFIG_MPC, k), **v) for k, v in change.items()})
         build_law(PARAMS, config)
+
+
+def test_weights_that_couple_the_axes_are_refused():
+    """The QP is solved per axis: a design whose weights couple x and y would not separate."""
+    design = mpc_law().design
+    q = design.q.copy()
+    q[0, 2] = q[2, 0] = 0.5 * np.sqrt(q[0, 0] * q[2, 2])  # x and y positions (still positive definite)
+    with pytest.raises(ValueError, match="couple the axes"):
+        MpcLaw(replace(design, q=q), PARAMS, CONFIG_MPC.mpc)
 
 
 def test_the_preview_is_the_set_point_carried_forward_step_by_step():

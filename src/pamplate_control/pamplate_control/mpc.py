@@ -93,26 +93,27 @@ def _blocks(offset: int, count: int, size: int) -> np.ndarray:
     return (offset + item[:, None] * size + np.arange(size)).ravel()
 
 
-class MpcLaw:
-    """The QP above; ``command`` per period, ``reset`` for a cold start."""
+class _AxisQp:
+    """The QP above for one axis, its states and its valve: the model, the weights and the
+    limits do not couple the axes, so the QP separates into two of half the size, and a period
+    solves only the axis whose limit binds (a ball put down off centre along x: x alone)."""
 
-    name = "mpc"
-
-    def __init__(self, design: LqrDesign, params: PlantParams, limits: MpcLimits, fallback: LqrDesign | None = None):
-        """``design``: the LQR of the MPC's weights (terminal cost); ``fallback``: the LQR whose
-        command a period gets when the solve fails or runs out of time (default ``design``)."""
-        self.design, self.limits = design, limits
-        self._fallback = design if fallback is None else fallback
-        n, m, horizon = design.ad.shape[0], design.bd.shape[1], int(limits.horizon)
+    def __init__(self, design: LqrDesign, limits: MpcLimits, states: list[int], inputs: list[int], half: float,
+                 valve: tuple[float, float]):
+        """``half`` [m]: the edge limit of this axis's position; ``valve`` [V off neutral]: the range."""
+        self._states, self.inputs = states, inputs
+        n, m, horizon = len(states), len(inputs), int(limits.horizon)
         self._n, self._m, self._horizon = n, m, horizon
         # Scaled variables (x = sx * xs, u = su * us): metres and pascals are ten decades apart.
-        q_diag, r_diag = np.diag(design.q), np.diag(design.r)
+        model, weights = np.ix_(states, states), np.ix_(inputs, inputs)
+        q, r = design.q[model], design.r[weights]
+        q_diag, r_diag = np.diag(q), np.diag(r)
         self._sx = np.where(q_diag > 0, 1.0 / np.sqrt(np.where(q_diag > 0, q_diag, 1.0)), 1.0)
         self._su = 1.0 / np.sqrt(r_diag)
-        ad = design.ad * self._sx[None, :] / self._sx[:, None]
-        bd = design.bd * self._su[None, :] / self._sx[:, None]
-        qs = design.q * np.outer(self._sx, self._sx)
-        rs = design.r * np.outer(self._su, self._su)
+        ad = design.ad[model] * self._sx[None, :] / self._sx[:, None]
+        bd = design.bd[np.ix_(states, inputs)] * self._su[None, :] / self._sx[:, None]
+        qs = q * np.outer(self._sx, self._sx)
+        rs = r * np.outer(self._su, self._su)
         try:
             ps = solve_discrete_are(ad, bd, qs, rs)
         except (ValueError, np.linalg.LinAlgError) as error:
@@ -126,19 +127,18 @@ class MpcLaw:
         # Variables: e_0..e_N, v_0..v_{N-1}, a slack per soft limit, axis and step (one per
         # limit for the whole horizon took twice the iterations).
         nx, nu = (horizon + 1) * n, horizon * m
-        half = (params.plate_width / 2 - limits.edge_margin, params.plate_length / 2 - limits.edge_margin)
-        if min(half) <= 0:
-            raise ValueError(f"mpc.edge_margin {limits.edge_margin} m leaves no room on the plate")
-        soft = [(ANGLE_STATES, limits.max_angle), (POSITION_STATES, half)]
-        self._soft_states = [state for states, _ in soft for state in states]
+        self._angles = [i for i, state in enumerate(states) if state in ANGLE_STATES]  # of this axis's states
+        positions = [i for i, state in enumerate(states) if state in POSITION_STATES]
+        soft = [(self._angles, limits.max_angle), (positions, half)]
+        self._soft_states = [state for group, _ in soft for state in group]
         per_step = len(self._soft_states)
         # The tail: the plate angle of the terminal LQR's own prediction from e_N, every
         # tail_stride periods up to mpc.tail past the horizon, one slack per axis for it all.
         tail_steps = np.arange(limits.tail_stride, limits.tail + 1, limits.tail_stride, dtype=int)
-        angle = np.zeros((len(ANGLE_STATES), n))
-        angle[np.arange(len(ANGLE_STATES)), ANGLE_STATES] = 1.0
+        angle = np.zeros((len(self._angles), n))
+        angle[np.arange(len(self._angles)), self._angles] = 1.0
         tail = np.vstack([angle @ np.linalg.matrix_power(closed, j) for j in tail_steps]) if len(tail_steps) else None
-        nt = len(ANGLE_STATES) if tail is not None else 0
+        nt = len(self._angles) if tail is not None else 0
         ns = horizon * per_step
         size = nx + nu + ns + nt
         self._e_slice, self._v_slice = slice(0, nx), slice(nx, nx + nu)
@@ -185,12 +185,11 @@ class MpcLaw:
         self._rows = {
             name: slice(end - a.shape[0], end) for (name, (a, _)), end in zip(blocks.items(), ends, strict=True)
         }
-        self._bound = np.concatenate([np.broadcast_to(b, len(states)) for states, b in soft]) / self._sx[
+        self._bound = np.concatenate([np.broadcast_to(b, len(group)) for group, b in soft]) / self._sx[
             self._soft_states
         ]
-        self._tail_bound = np.tile(limits.max_angle / self._sx[list(ANGLE_STATES)], len(tail_steps))
-        self._u_low = (params.valve_min_voltage - params.valve_neutral_voltage) / self._su
-        self._u_high = (params.valve_max_voltage - params.valve_neutral_voltage) / self._su
+        self._tail_bound = np.tile(limits.max_angle / self._sx[self._angles], len(tail_steps))
+        self._u_low, self._u_high = valve[0] / self._su, valve[1] / self._su
         self._lower = np.zeros(constraints.shape[0])
         self._upper = np.zeros(constraints.shape[0])
         signs = slice(self._rows["slack_sign"].start, constraints.shape[0])
@@ -220,7 +219,6 @@ class MpcLaw:
         self._free_y[signs] = -limits.slack_weight
         self._free_check = constraints[self._active_rows, ev] @ self._free[ev]  # the limits' rows of it
         self._free_v0 = self._free[nx : nx + self._m]
-        self._offsets = np.arange(horizon + 1) * design.period
         # (x, y) of the last solve, or the model rows' bound of a closed-form period; None: cold
         self._previous: tuple[np.ndarray, np.ndarray] | np.ndarray | None = None
         self._solver = osqp.OSQP()
@@ -236,6 +234,9 @@ class MpcLaw:
                 time_limit=SETUP_TIME_LIMIT,  # the first solve's run time includes the setup
                 max_iter=4000,
                 check_termination=CHECK_EVERY,
+                # Residuals judged in OSQP's scaled variables (ours are scaled by the weights
+                # already): in the periods that solve, iterations p95 / p99 35 / 85 against 75 / 156.
+                scaled_termination=True,
                 rho=RHO,
                 adaptive_rho=False,
                 polishing=False,
@@ -243,23 +244,7 @@ class MpcLaw:
             )
         except (ValueError, osqp.OSQPException) as error:
             raise ValueError(f"mpc: OSQP refused the problem: {error}") from None
-        self._check_equilibrium()
-        self._solver.update_settings(time_limit=limits.time_budget)
-
-    def _check_equilibrium(self) -> None:
-        """A design that cannot even hold the ball still at the centre is refused."""
-        zero = np.zeros(self._n)
-        law_input = LawInput(zero, zero, np.zeros(self._m), np.zeros(self._m), self._hold(zero))
-        out = self._solve(law_input, *self._prepare(law_input), time.perf_counter())  # by OSQP, not the closed form
-        self.reset()
-        if out.fell_back or not np.allclose(out.u, 0.0, atol=1e-3):
-            raise ValueError(f"mpc: the QP does not solve at the equilibrium (u {out.u}, fell back {out.fell_back})")
-
-    def _hold(self, x_ref: np.ndarray):
-        def preview(offsets):
-            return np.tile(x_ref, (len(offsets), 1)), np.zeros((len(offsets), self._m))
-
-        return preview
+        self._time_limit = SETUP_TIME_LIMIT
 
     def reset(self) -> None:
         self._previous = None
@@ -276,14 +261,14 @@ class MpcLaw:
         lower[rows["valve"]] = (self._u_low - u_ff).ravel()
         upper[rows["valve"]] = (self._u_high - u_ff).ravel()
         if "slew" in rows:  # u_k - u_{k-1}, u_{-1} the command applied
-            change = np.diff(u_ff, axis=0, prepend=(law_input.applied / self._su)[None, :])
+            change = np.diff(u_ff, axis=0, prepend=(law_input.applied[self.inputs] / self._su)[None, :])
             lower[rows["slew"]] = (-self._slew_step - change).ravel()
             upper[rows["slew"]] = (self._slew_step - change).ravel()
         reference = x_ref[1:, self._soft_states]
         upper[rows["soft_upper"]] = (self._bound - reference).ravel()
         lower[rows["soft_lower"]] = (-self._bound - reference).ravel()
         if "tail_upper" in rows:  # around the reference's last angle (it is not known beyond)
-            last = np.tile(x_ref[-1, list(ANGLE_STATES)], len(self._tail_bound) // len(ANGLE_STATES))
+            last = np.tile(x_ref[-1, self._angles], len(self._tail_bound) // len(self._angles))
             upper[rows["tail_upper"]] = self._tail_bound - last
             lower[rows["tail_lower"]] = -self._tail_bound - last
 
@@ -304,29 +289,32 @@ class MpcLaw:
         y[self._rows["model"]] = free[self._v_slice.stop :]
         return z, y
 
-    def command(self, law_input: LawInput) -> LawOutput:
-        started = time.perf_counter()
-        u_ff, e0, bound = self._prepare(law_input)
+    def closed_form(self, law_input: LawInput, u_ff: np.ndarray, e0: np.ndarray, bound: np.ndarray):
+        """This axis's command [V off neutral] if no limit binds (the closed form is then the
+        optimum, no solve), else None. Its (x, y), a warm start only if a later period solves,
+        is computed then."""
         checked, rows = self._free_check @ bound, self._active_rows
         if np.all(checked >= self._lower[rows]) and np.all(checked <= self._upper[rows]):
-            # No limit binds: the closed form is the optimum, no solve. Its (x, y), a warm
-            # start only if a later period solves, is computed then.
             self._previous = bound
             u = (u_ff - self._gain @ e0 + self._free_v0 @ bound) * self._su
-            return LawOutput(np.clip(u, *self._hard_range(law_input.applied)), time.perf_counter() - started)
-        return self._solve(law_input, u_ff, e0, bound, started)
+            return np.clip(u, *self._hard_range(law_input.applied[self.inputs]))
+        return None
 
-    def _prepare(self, law_input: LawInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """This period's bounds; (first feedforward, initial error, the model rows' bound), scaled."""
-        x_ref, u_ff = law_input.preview(self._offsets)
-        x_ref = x_ref / self._sx
-        u_ff = u_ff[: self._horizon] / self._su
-        e0 = law_input.state / self._sx - x_ref[0]
+    def prepare(self, law_input: LawInput, x_ref: np.ndarray, u_ff: np.ndarray):
+        """This period's bounds from the preview ``x_ref``, ``u_ff`` (all axes); (first
+        feedforward, initial error, the model rows' bound) of this axis, scaled."""
+        x_ref = x_ref[:, self._states] / self._sx
+        u_ff = u_ff[: self._horizon, self.inputs] / self._su
+        e0 = law_input.state[self._states] / self._sx - x_ref[0]
         self._bounds(law_input, x_ref, u_ff, e0)
         return u_ff[0], e0, self._lower[self._rows["model"]].copy()
 
-    def _solve(self, law_input: LawInput, u_ff: np.ndarray, e0: np.ndarray, bound: np.ndarray, started: float):
-        """The QP by OSQP, warm-started; the fallback's command if it fails or runs out of time."""
+    def solve(self, law_input: LawInput, u_ff: np.ndarray, e0: np.ndarray, bound: np.ndarray, time_limit: float):
+        """(command [V off neutral] or None if the solve failed or ran out of ``time_limit``,
+        iterations, a limit active): the QP by OSQP, warm-started."""
+        if time_limit != self._time_limit:
+            self._solver.update_settings(time_limit=max(time_limit, 1e-9))  # OSQP: > 0
+            self._time_limit = time_limit
         self._solver.update(l=self._lower, u=self._upper)
         if self._previous is None:  # a cold start: this period's solution without limits
             self._solver.warm_start(*self._free_solution(bound))
@@ -341,11 +329,79 @@ class MpcLaw:
             signal.raise_signal(signal.SIGINT)
         if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             self._previous = None
-            lqr = law_input.feedforward - self._fallback.gain @ (law_input.state - law_input.reference)
-            return LawOutput(lqr, time.perf_counter() - started, iterations, False, True)
+            return None, iterations, False
         self._previous = (result.x.copy(), result.y.copy())
         v0 = result.x[self._v_slice.start : self._v_slice.start + self._m]
         u = (u_ff - self._gain @ e0 + v0) * self._su
-        u = np.clip(u, *self._hard_range(law_input.applied))  # exact, not just to OSQP's tolerance
-        active = bool(np.any(result.y[self._active_rows] != 0.0))
+        u = np.clip(u, *self._hard_range(law_input.applied[self.inputs]))  # exact, not just to OSQP's tolerance
+        return u, iterations, bool(np.any(result.y[self._active_rows] != 0.0))
+
+
+class MpcLaw:
+    """The QP above, one per axis; ``command`` per period, ``reset`` for a cold start."""
+
+    name = "mpc"
+
+    def __init__(self, design: LqrDesign, params: PlantParams, limits: MpcLimits, fallback: LqrDesign | None = None):
+        """``design``: the LQR of the MPC's weights (terminal cost); ``fallback``: the LQR whose
+        command a period gets when the solve fails or runs out of time (default ``design``)."""
+        self.design, self.limits = design, limits
+        self._fallback = design if fallback is None else fallback
+        half = (params.plate_width / 2 - limits.edge_margin, params.plate_length / 2 - limits.edge_margin)
+        if min(half) <= 0:
+            raise ValueError(f"mpc.edge_margin {limits.edge_margin} m leaves no room on the plate")
+        axes = [list(AXIS_X), list(AXIS_Y)]
+        inputs = [list(np.flatnonzero(np.any(design.bd[axis] != 0, axis=0))) for axis in axes]
+        x, y = axes
+        if (np.any(design.ad[np.ix_(x, y)]) or np.any(design.ad[np.ix_(y, x)]) or np.any(design.q[np.ix_(x, y)])
+                or set(inputs[0]) & set(inputs[1]) or np.any(design.r[np.ix_(inputs[0], inputs[1])])):
+            raise ValueError("mpc: the model or the weights couple the axes (the QP does not separate)")
+        valve = (params.valve_min_voltage - params.valve_neutral_voltage,
+                 params.valve_max_voltage - params.valve_neutral_voltage)
+        self._axes = [_AxisQp(design, limits, *axis, valve) for axis in zip(axes, inputs, half, strict=True)]
+        self._offsets = np.arange(int(limits.horizon) + 1) * design.period
+        self._check_equilibrium()
+
+    def _check_equilibrium(self) -> None:
+        """A design that cannot even hold the ball still at the centre is refused."""
+        zero = np.zeros(self.design.ad.shape[0])
+        m = self.design.bd.shape[1]
+        law_input = LawInput(zero, zero, np.zeros(m), np.zeros(m), self._hold(zero))
+        # by OSQP, not the closed form; its time limit charged the factorisation
+        out = self._command(law_input, closed_form=False, budget=SETUP_TIME_LIMIT)
+        self.reset()
+        if out.fell_back or not np.allclose(out.u, 0.0, atol=1e-3):
+            raise ValueError(f"mpc: the QP does not solve at the equilibrium (u {out.u}, fell back {out.fell_back})")
+
+    def _hold(self, x_ref: np.ndarray):
+        def preview(offsets):
+            return np.tile(x_ref, (len(offsets), 1)), np.zeros((len(offsets), self.design.bd.shape[1]))
+
+        return preview
+
+    def reset(self) -> None:
+        for axis in self._axes:
+            axis.reset()
+
+    def command(self, law_input: LawInput) -> LawOutput:
+        return self._command(law_input, closed_form=True, budget=self.limits.time_budget)
+
+    def _command(self, law_input: LawInput, closed_form: bool, budget: float) -> LawOutput:
+        """Each axis's closed form if it meets that axis's limits (and ``closed_form``), else its
+        QP by OSQP within ``budget`` [s] for the period's solves; the fallback's command if a solve
+        fails or runs out of time."""
+        started = time.perf_counter()
+        x_ref, u_ff = law_input.preview(self._offsets)
+        u, iterations, active, solved = np.empty(len(law_input.applied)), 0, False, False
+        for axis in self._axes:
+            prepared = axis.prepare(law_input, x_ref, u_ff)
+            u_axis = axis.closed_form(law_input, *prepared) if closed_form else None
+            if u_axis is None:  # a second solve in the period gets what is left of the budget
+                left = budget - (time.perf_counter() - started if solved else 0.0)
+                u_axis, count, binds = axis.solve(law_input, *prepared, left)
+                iterations, active, solved = iterations + count, active or binds, True
+                if u_axis is None:
+                    lqr = law_input.feedforward - self._fallback.gain @ (law_input.state - law_input.reference)
+                    return LawOutput(lqr, time.perf_counter() - started, iterations, False, True)
+            u[axis.inputs] = u_axis
         return LawOutput(u, time.perf_counter() - started, iterations, active, False)
