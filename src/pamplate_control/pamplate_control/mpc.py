@@ -19,8 +19,10 @@ u_k = f_k - K e_k + v_k with e_k = x_k - r_k: in these variables the cost is
 e_0' P e_0 + sum_k v_k' (R + Bd' P Bd) v_k (plus the reference's small mismatch with the
 model), as well conditioned as a QP can be, where the open-loop form (u_k free) on this
 open-loop unstable plant took OSQP 55-60 iterations even at rest. Without an active
-constraint v = 0: the first move is the LQR command. The QP is sparse (errors and
-corrections both variables), set up and factorised once per design. A period first tries
+constraint v = 0: the first move is the LQR command. The model, the weights and the limits
+do not couple the axes, so the QP is two, one per axis and valve (``_AxisQp``), each
+sparse (errors and corrections both variables), set up and factorised once per design,
+and everything below is per axis. A period first tries
 the QP's solution with no inequality active (closed form, linear in the model rows'
 bounds: one matrix per design); if it meets every limit it is the optimum and OSQP is not
 called, which with the ball near its set-point is most periods. Otherwise the period
