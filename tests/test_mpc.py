@@ -156,6 +156,28 @@ def test_out_of_time_it_falls_back_to_the_lqr_command():
     assert not in_time.fell_back and in_time.iterations > 0
 
 
+def test_a_second_axis_solve_gets_what_is_left_of_the_budget(monkeypatch):
+    """Both axes solve when both limits bind (put down 10 cm off on x and on y); the second
+    solve is held to the period's budget less the time taken already. A clock that advances
+    a whole budget per reading leaves the second nothing: that period falls back, while one
+    in which x alone solves does not."""
+    from types import SimpleNamespace
+
+    import pamplate_control.mpc as mpc_module
+
+    law = mpc_law()
+    readings = iter(np.arange(1000) * law.limits.time_budget)
+    monkeypatch.setattr(mpc_module, "time", SimpleNamespace(perf_counter=lambda: float(next(readings))))
+    x0 = np.zeros(10)
+    x0[0] = 0.1
+    along_x = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
+    assert along_x.iterations > 0 and not along_x.fell_back
+    law.reset()
+    x0[2] = 0.1
+    diagonal = law.command(LawInput(x0, X0, U0, U0, holding(X0)))
+    assert diagonal.fell_back
+
+
 def test_a_ctrl_c_during_a_solve_reaches_the_process():
     """OSQP catches SIGINT while it solves; the law passes it on (the launcher's stop of a
     controller in the middle of a solve was lost, and the node was killed 10 s later)."""
