@@ -291,7 +291,12 @@ def run_fresh(env: dict[str, str], log_dir: Path, joins: int, seconds: float, **
     """:func:`run_with_joins` in a fresh process, so that its monitor's transports are
     the nodes' whatever participants this process made before."""
     with multiprocessing.get_context("spawn").Pool(1, initializer=_exit_on_sigterm) as pool:
-        return pool.apply(run_with_joins, (env, log_dir, joins, seconds), options)
+        pending = pool.apply_async(run_with_joins, (env, log_dir, joins, seconds), options)
+        while not pending.ready():
+            # Bounded waits: a Ctrl-C that the kernel gave another thread is only acted on when
+            # the main thread runs; in pool.apply's endless wait it never did (CI: stuck 200 s).
+            pending.wait(0.2)
+        return pending.get()
 
 
 #: [s] an unwind still going after this prints every thread's stack (an interrupted run once

@@ -144,7 +144,7 @@ def test_sensor_gaps_are_told_apart_by_whether_the_controllers_ticks_share_them(
 
 #: A run that never ends on its own, cut short once its simulator is up (as a pytest-timeout would).
 CUT_SHORT = """
-import os, sys, time
+import os, signal, sys, time
 sys.path.insert(0, {tests!r})
 from pathlib import Path
 from joins import run_fresh
@@ -159,7 +159,9 @@ def cut_short():
     while not graph_processes(env["ROS_DOMAIN_ID"]) and time.monotonic() < deadline:
         time.sleep(0.5)
     print("nodes up" if graph_processes(env["ROS_DOMAIN_ID"]) else "no nodes", flush=True)
-    os.kill(os.getpid(), 2)  # SIGINT: KeyboardInterrupt in the main thread, inside the pool's apply
+    # SIGINT to this thread, not the main one: the kernel may hand a Ctrl-C to any thread, and
+    # the main thread must still end the run (KeyboardInterrupt inside run_fresh's wait).
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)
 threading.Thread(target=cut_short, daemon=True).start()
 run_fresh(env, Path({logs!r}), joins=10**6, seconds=1e9)
 """
