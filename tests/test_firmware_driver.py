@@ -4,8 +4,11 @@ its commands reach the PWM pins, and a board reset and a pulled cable are recove
 
 from __future__ import annotations
 
+import time
+
 import firmware_board as fb
 import pytest
+from pamplate_runtime.stamps import to_seconds
 from ros_processes import next_domain, stop, wait_for
 from test_driver_pty import Probe, start_driver
 
@@ -32,9 +35,17 @@ def rig(tmp_path_factory):
 
 
 def diagnostics_after(probe, seconds=1.2):
-    probe.diagnostics.clear()
-    probe.spin_for(seconds)
-    return probe.last_diagnostics()
+    """(status, values) of the first /diagnostics the driver stamped ``seconds`` or more from
+    now: what it says once it had that long, however late a busy machine delivers it (a
+    probe spinning 1.2 s of wall time got none at all beside two CPU hogs)."""
+    since = time.time() + seconds
+
+    def fresh():
+        return next((m for _, m in probe.diagnostics if to_seconds(m.header.stamp) >= since), None)
+
+    assert wait_for(lambda: fresh() is not None, timeout=60, spin=probe.spin_for), "no /diagnostics"
+    status = fresh().status[0]
+    return status, {kv.key: kv.value for kv in status.values}
 
 
 def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
@@ -64,15 +75,23 @@ def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):
     assert probe.touch[-1][1].x < -0.05 and probe.touch[-1][1].y > 0.03
 
 
-def test_commands_reach_the_valve_pwm(rig):
-    board, probe, log = rig
-    seen = set()  # compare registers while commanding (a loaded host's 50 ms watchdog may cut in between)
+def pwm_while_commanding(board, probe, valve_x: float, valve_y: float, expected: tuple[int, int]) -> set:
+    """The (OCR1A, OCR1B) pairs seen while commanding, until ``expected`` is among them: the
+    registers are compared while the commands flow (a loaded host's 50 ms watchdog may cut in
+    between), for up to 2 s (a loaded link may take that long)."""
+    seen = set()
     for _ in range(20):
-        probe.command_for(0.1, 7.0, 2.5)
+        probe.command_for(0.1, valve_x, valve_y)
         pwm = board.pwm()
         seen.add((pwm["ocr1a"], pwm["ocr1b"]))
-        if (5600, 2000) in seen:
+        if expected in seen:
             break
+    return seen
+
+
+def test_commands_reach_the_valve_pwm(rig):
+    board, probe, log = rig
+    seen = pwm_while_commanding(board, probe, 7.0, 2.5, (5600, 2000))
     assert (5600, 2000) in seen, seen  # 7 V and 2.5 V of 10 V on 8000 steps (duty: test_firmware_sim.py)
     probe.spin_for(0.3)  # no commands: host neutral after 50 ms, the firmware's own after 100 ms
     assert board.pwm()["ocr1a"] == 4000
@@ -87,14 +106,18 @@ def test_a_board_reset_and_a_pulled_cable_are_recovered(rig):
     assert wait_for(lambda: len(probe.touch) > 20, timeout=10, spin=probe.spin_for), log.read_text()
     _, values = diagnostics_after(probe)
     assert int(values["device resets"]) == int(before["device resets"]) + 1
+    unplugged = time.time()
     board.unplug_usb(1.0)
-    probe.spin_for(0.2)
+    # Judged by the driver's stamps, not by when a busy probe gets them: silent while unplugged,
+    # then samples again.
     probe.touch.clear()
-    probe.spin_for(0.5)
-    assert not probe.touch
-    assert wait_for(lambda: len(probe.touch) > 20, timeout=15, spin=probe.spin_for), log.read_text()
+
+    def resumed() -> bool:
+        return sum(to_seconds(m.header.stamp) > unplugged + 1.0 for _, m in probe.touch) > 20
+
+    assert wait_for(resumed, timeout=15, spin=probe.spin_for), log.read_text()
+    assert not [m for _, m in probe.touch if unplugged + 0.3 <= to_seconds(m.header.stamp) <= unplugged + 0.8]
     _, values = diagnostics_after(probe)
     assert int(values["reconnects"]) > int(before["reconnects"])
-    probe.command_for(0.3, 6.0, 6.0)
-    assert board.pwm()["ocr1a"] == 4800
+    assert (4800, 4800) in pwm_while_commanding(board, probe, 6.0, 6.0, (4800, 4800))
 
