@@ -6,7 +6,7 @@ stronger and slower than plant.yaml's, then ``identify`` on the bag. (The plate 
 estimates combined with a ball bag's: tests/test_identification.py, on the batch simulator.)
 
 The simulator node has no level offset and no randomised delay; its gyro bias is
-simulator.yaml's (0.0017, -0.0017) rad/s. Simulated time: a busy machine makes the run
+simulator.yaml's (0.0017, -0.0017) rad/s, its noise seed fixed. Simulated time: a busy machine makes the run
 slower, not different.
 """
 
@@ -19,6 +19,7 @@ from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG, run_launch
 
 DURATION = 8.0  # [s] simulated
+SEED = 3  # the simulator's sensor noise
 
 
 @pytest.mark.parametrize("scenario", ["identify_mismatch", "identify_plate_mismatch"])
@@ -28,8 +29,10 @@ def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_pa
     ball = simulator.get("ball", True)
     truth = {k.removeprefix("plant."): v for k, v in simulator.items() if k.startswith("plant.")}
     run, log = tmp_path / "run", tmp_path / "launch.log"
+    # A fixed noise seed: in lock-step the run is then the same on any machine, and the
+    # estimates with it (a fresh seed put the y gyro bias 1.3e-4 rad/s off, 3.5 of its std, once on CI).
     code = run_launch(ros_node, log, DURATION, "--scenario", scenario, "--duration", str(DURATION),
-                      "--record", str(run), "--no-report")
+                      "--set", f"simulator:seed={SEED}", "--record", str(run), "--no-report")
     assert code == 0, log.read_text()[-5000:]
     out = tmp_path / "identified"
     assert identify_main([str(run / "bag"), "--out", str(out), "--plant", str(CONFIG / "plant.yaml")]) == 0
