@@ -243,8 +243,12 @@ class Launch:
                 continue
             names = list(spec.parameters)
             client = AsyncParameterClient(runner, spec.name)
-            if not client.wait_for_services(max(0.0, deadline - time.monotonic())):
-                raise RunFailed(f"{spec.name} offers no parameter services")
+            # In steps: a node that joined the graph and then refused its parameters (exit 2)
+            # is named as that, not waited for until the deadline.
+            while not client.services_are_ready() and not self.stop_requested:
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"{spec.name} offers no parameter services")
+                self._wait(executor, POLL)
             future = client.get_parameters(names)
             while not future.done() and not self.stop_requested:
                 if time.monotonic() > deadline:
