@@ -68,13 +68,18 @@ class Probe:
         return future.result().results[0]
 
     def last_diagnostics(self):
-        status = self.diagnostics[-1][1].status[0]
-        return status, {kv.key: kv.value for kv in status.values}
+        return status_and_values(self.diagnostics[-1][1])
 
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
+
+
+def status_and_values(message):
+    """(the driver's status, its key -> value) of one /diagnostics message."""
+    status = message.status[0]
+    return status, {kv.key: kv.value for kv in status.values}
 
 
 def start_driver(link, domain, log, *params):

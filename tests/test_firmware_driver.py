@@ -10,7 +10,7 @@ import firmware_board as fb
 import pytest
 from pamplate_runtime.stamps import to_seconds
 from ros_processes import next_domain, stop, wait_for
-from test_driver_pty import Probe, start_driver
+from test_driver_pty import Probe, start_driver, status_and_values
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +44,7 @@ def diagnostics_after(probe, seconds=1.2):
         return next((m for _, m in probe.diagnostics if to_seconds(m.header.stamp) >= since), None)
 
     assert wait_for(lambda: fresh() is not None, timeout=60, spin=probe.spin_for), "no /diagnostics"
-    status = fresh().status[0]
-    return status, {kv.key: kv.value for kv in status.values}
+    return status_and_values(fresh())
 
 
 def test_the_driver_connects_and_publishes_the_firmware_s_samples(rig):

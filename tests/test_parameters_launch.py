@@ -19,12 +19,13 @@ import rclpy
 import yaml
 from hypothesis import given
 from hypothesis import strategies as st
-from pamplate_bringup import graph
 from pamplate_bringup.launcher import BadParameters, Launch, unapplied_overrides
 from pamplate_bringup.processes import Supervisor
 from pamplate_bringup.scenario import Scenario
 from ros_processes import CONFIG, ROOT, isolated_env
 from test_launcher_graph import LAUNCH_FILE, _stub_launch_modules
+
+from pamplate_bringup import graph
 
 
 def launched_nodes(monkeypatch, **arguments) -> list[dict]:

@@ -139,7 +139,7 @@ class TouchscreenModel:
         c = self.config
         ideal = c.adc_max_counts / 2 + gain * c.adc_max_counts * position / size + offset
         samples = np.rint(ideal[:, None] + c.noise_counts * self.rng.standard_normal((self.n, c.median_samples)))
-        # The median from a sort: np.median's own overhead was a tenth of the real-time simulator's CPU.
+        # The median from a sort: np.median's own overhead showed in the real-time simulator's profile.
         ordered = np.sort(np.clip(samples, 0, c.adc_max_counts), axis=1)
         middle = (ordered[:, (c.median_samples - 1) // 2] + ordered[:, c.median_samples // 2]) / 2
         return middle.astype(np.int64)
@@ -205,7 +205,7 @@ def specific_force(state: np.ndarray, state_dot: np.ndarray, gravity, mount: np.
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b of rows (N, 3) and (3,) or (N, 3): np.cross's axis handling cost ten times this
-    arithmetic for one plant (a seventh of the real-time simulator's CPU)."""
+    arithmetic for one plant (it showed in the real-time simulator's profile)."""
     a1, a2, a3, b1, b2, b3 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], axis=-1)
 
