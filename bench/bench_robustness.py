@@ -17,7 +17,8 @@ The plants are drawn around the nominal plant.yaml; the controller (``--controll
 default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
 ``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
 parameters) in their place, with ``--design-delay`` as its command delay and
-``--design-dead-band`` as the valves' dead band it compensates. Targets
+``--design-dead-band`` and ``--design-hysteresis`` as the valves' dead band and the
+muscles' hysteresis it compensates. Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -37,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
-from pamplate_control.control_loop import LoopDelays, ValveCompensation  # noqa: E402
+from pamplate_control.control_loop import LoopDelays  # noqa: E402
 from pamplate_control.trajectories import Circle  # noqa: E402
 from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
 from pamplate_sim.randomize import REALISTIC, sample_plants  # noqa: E402
@@ -50,13 +51,15 @@ BAND = 0.005  # [m] settled: within 5 mm from then on
 STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
 
 
-def bench_config(path: Path, design_delay: float, dead_band: float | None):
+def bench_config(path: Path, design_delay: float, dead_band: float | None, hysteresis: float | None = None):
     """The controller of ``path`` told what the benchmark's plants are assumed to be: the command
-    delay it designs for and the valve dead band it compensates (None: that of ``path``)."""
+    delay it designs for, the valve dead band and the muscles' hysteresis it compensates (None:
+    that of ``path``)."""
     config = load_controller_config(path)
-    dead_band = config.valve.dead_band if dead_band is None else dead_band
+    valve = config.valve
     return replace(config, delay=LoopDelays(design_delay, 0.0),
-                   valve=ValveCompensation(dead_band, config.valve.dead_band_smoothing))
+                   valve=replace(valve, dead_band=valve.dead_band if dead_band is None else dead_band,
+                                 hysteresis=valve.hysteresis if hysteresis is None else hysteresis))
 
 
 def error(run) -> np.ndarray:
@@ -149,6 +152,9 @@ def main() -> None:
     parser.add_argument("--design-dead-band", type=float,
                         help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
                         "much compensation costs less than too little, docs/control.md; 0 with --no-effects)")
+    parser.add_argument("--design-hysteresis", type=float,
+                        help="[Pa] muscle hysteresis compensated (default: the middle of REALISTIC's range; "
+                        "0 with --no-effects)")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
@@ -156,14 +162,17 @@ def main() -> None:
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
     if args.design_dead_band is None:  # the plants' valves have a dead band only with the effects
         args.design_dead_band = REALISTIC["dead_band"][1] if effects else 0.0
-    config = bench_config(args.controller, args.design_delay, args.design_dead_band)
+    if args.design_hysteresis is None:
+        args.design_hysteresis = sum(REALISTIC["hysteresis"]) / 2 if effects else 0.0
+    config = bench_config(args.controller, args.design_delay, args.design_dead_band, args.design_hysteresis)
     design = design_params(args.design_params)
     began, cpu = time.perf_counter(), time.process_time()
     m = measure(plants, effects, config, design)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"designed on {on} for {args.design_delay * 1e3:g} ms, {args.design_dead_band:g} V dead band: "
+          f"designed on {on} for {args.design_delay * 1e3:g} ms, {args.design_dead_band:g} V dead band, "
+          f"{args.design_hysteresis:g} Pa hysteresis: "
           f"{seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
 

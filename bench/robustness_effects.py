@@ -2,7 +2,7 @@
 """Which plant effect the controller does not survive: each effect of pamplate_sim.randomize's
 REALISTIC ranges alone, at the top of its range, on the nominal plant (one batch run).
 
-    python bench/robustness_effects.py [--design-delay 0.0125] [--design-dead-band 0.1]
+    python bench/robustness_effects.py [--design-delay 0.0125] [--design-dead-band 0.1] [--design-hysteresis 1.5e4]
 
 One plant per effect (the muscle spring is muscle_length and mean_pressure together), all
 from 10 cm off centre for 4 s with the controller of config/controller.yaml designed for
@@ -31,6 +31,8 @@ def main() -> None:
     parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay, designed for")
     parser.add_argument("--design-dead-band", type=float,
                         help="[V] valve dead band compensated (default: controller.yaml's)")
+    parser.add_argument("--design-hysteresis", type=float,
+                        help="[Pa] muscle hysteresis compensated (default: controller.yaml's)")
     args = parser.parse_args()
     groups = [(name,) for name in REALISTIC if name not in SPRING] + [SPRING]
     n = len(groups)
@@ -39,7 +41,8 @@ def main() -> None:
     for i, group in enumerate(groups):
         for name in group:
             values[name][:, i] = REALISTIC[name][1]
-    config = bench_config(ROOT / "config" / "controller.yaml", args.design_delay, args.design_dead_band)
+    config = bench_config(ROOT / "config" / "controller.yaml", args.design_delay, args.design_dead_band,
+                          args.design_hysteresis)
     start = np.zeros((n, 10))
     start[:, 0] = 0.1
     began = time.perf_counter()

@@ -71,6 +71,11 @@
     valve:
       dead_band: 0.0             # [V] half-width around neutral
       dead_band_smoothing: 0.02  # [V]
+      # The muscles' pressure-force hysteresis (Bouc-Wen: torque K (dp - H z), z built up over
+      # hysteresis_width of travel): the loop follows z through a valve model and adds H z / K_v.
+      # 0 = off: the simulated muscles have none. Identify yours (docs/control.md, "Hysteresis").
+      hysteresis: 0.0            # [Pa] H
+      hysteresis_width: 2.0e+4   # [Pa] W
     # Offset-free control (docs/control.md, "Offset-free control and delays"): constant
     # disturbances learnt per axis as random walks, compensated in the reference and the
     # feedforward. All 0: off (the filter without them). The valve offset's drift sets how

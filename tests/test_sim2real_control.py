@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pamplate_control.closed_loop import run_rig
 from pamplate_control.config import build_loop, load_controller_config
-from pamplate_control.control_loop import NO_COMPENSATION, LoopDelays, ValveCompensation
+from pamplate_control.control_loop import LoopDelays
 from pamplate_control.estimator import DisturbanceConfig
 from pamplate_control.robustness import closed_loop_matrix, spectral_radius
 from pamplate_sim.effects import PlantEffects
@@ -109,26 +109,26 @@ def test_twenty_milliseconds_and_a_twofold_valve_gain_error_on_the_nonlinear_pla
     assert error(run)[run.t >= 4.0].max() < 0.005, error(run)[run.t >= 4.0].max(axis=0)
 
 
-def test_dead_band_compensation_inverts_the_dead_band_outside_its_smoothing():
-    valve = ValveCompensation(0.1, 0.02)
-    u = np.array([-0.5, -0.02, -0.01, 0.0, 0.01, 0.3])
-    sent = valve.voltage(u)
-    np.testing.assert_allclose(sent, [-0.6, -0.12, -0.06, 0.0, 0.06, 0.4])
-    # what a valve with that dead band opens: the command, outside the ramp
-    opening = np.sign(sent) * np.maximum(np.abs(sent) - 0.1, 0.0)
-    np.testing.assert_allclose(opening[[0, 1, 5]], u[[0, 1, 5]])
-    np.testing.assert_array_equal(NO_COMPENSATION.voltage(u), u)
-    with pytest.raises(ValueError, match="dead_band_smoothing"):
-        ValveCompensation(0.1, 0.0)
-
-
 def test_a_valve_dead_band_makes_a_limit_cycle_that_its_compensation_removes():
     # 0.1 V of dead band (the top of REALISTIC's range) on both valves, 10 cm start
     effects = PlantEffects(dead_band=0.1)
     means = []
     for dead_band in (0.0, 0.1):
-        config = replace(CONTROLLER, valve=ValveCompensation(dead_band, 0.02))
+        config = replace(CONTROLLER, valve=replace(CONTROLLER.valve, dead_band=dead_band, dead_band_smoothing=0.02))
         run = run_rig(PARAMS, config, TOUCH, IMU, [start(0.1)], 4.0, seed=1, effects=effects)
         assert not run.left_plate.any()
         means.append(error(run)[run.t >= 3.0, 0].mean())
     assert means[0] > 0.005 and means[1] < 0.001, means  # measured: 15 mm without, 0.3 mm with
+
+
+def test_a_muscle_hysteresis_makes_a_limit_cycle_that_its_compensation_removes():
+    # 0.15 bar (the top of REALISTIC's range) on both pairs, 12.5 ms of command delay designed for
+    effects = PlantEffects(hysteresis=1.5e4)
+    delayed = replace(CONTROLLER, delay=LoopDelays(0.0125, 0.0))
+    means = []
+    for hysteresis in (0.0, 1.5e4):
+        config = replace(delayed, valve=replace(CONTROLLER.valve, hysteresis=hysteresis))
+        run = run_rig(PARAMS, config, TOUCH, IMU, [start(0.1)], 4.0, seed=1, effects=effects, command_delay=0.0125)
+        assert not run.left_plate.any()
+        means.append(error(run)[run.t >= 3.0, 0].mean())
+    assert means[0] > 0.005 and means[1] < 0.001, means  # measured: 11.8 mm without, 0.24 mm with

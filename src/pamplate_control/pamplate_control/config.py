@@ -20,7 +20,7 @@ from pamplate_runtime.params_files import flatten, node_key
 from pamplate_sim.plant import STATE_SIZE, PlantParams, level_offset_columns, linear_model
 
 from pamplate_control import parameter_ranges
-from pamplate_control.control_loop import ControlLoop, LoopDelays, ValveCompensation
+from pamplate_control.control_loop import ControlLoop, LoopDelays
 from pamplate_control.estimator import (
     MAX_SAMPLE_AGE,
     TABLE_SIZE,
@@ -44,6 +44,7 @@ from pamplate_control.lqr import (
     weight_matrix,
 )
 from pamplate_control.mpc import MpcLaw, MpcLimits
+from pamplate_control.valve_compensation import ValveCompensation
 
 #: Parameter groups made of one dataclass each: prefix -> class (field: prefix with "_" for ".").
 GROUPS = {

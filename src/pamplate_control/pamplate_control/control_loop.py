@@ -37,6 +37,7 @@ from pamplate_control.estimator import KalmanEstimator
 from pamplate_control.feedforward import ORDER, POSITION_STATES, Feedforward
 from pamplate_control.law import ControlLaw, LawInput, LawOutput
 from pamplate_control.lqr import LqrDesign
+from pamplate_control.valve_compensation import NO_COMPENSATION, HysteresisCompensator, ValveCompensation
 
 #: A touchscreen innovation beyond this many predicted standard deviations (and the
 #: configured distance) is a jump, not noise.
@@ -92,31 +93,6 @@ class LoopDelays:
                 raise ValueError(f"delay.{name} must be in [0, {MAX_DELAY}] s, got {value}")
 
 
-@dataclass(frozen=True)
-class ValveCompensation:
-    """What the loop adds to the law's command for the valves (controller.yaml ``valve.*``)."""
-
-    dead_band: float = documented("V", "valves' dead band half-width, added to the command in its direction")
-    dead_band_smoothing: float = documented("V", "command over which the dead band is ramped in (no chatter at 0)")
-
-    def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"valve.{name} must be a number >= 0, got {value}")
-        if self.dead_band > 0 and self.dead_band_smoothing <= 0:
-            raise ValueError("valve.dead_band_smoothing must be positive with a dead band (a step would chatter)")
-
-    def voltage(self, u: np.ndarray) -> np.ndarray:
-        """[V off neutral] to send for the opening ``u``: u plus the dead band in its direction,
-        ramped in over |u| < dead_band_smoothing (the inverse of the dead band outside it)."""
-        if self.dead_band == 0:
-            return u
-        return u + self.dead_band * np.clip(u / self.dead_band_smoothing, -1.0, 1.0)
-
-
-NO_COMPENSATION = ValveCompensation(0.0, 0.0)
-
-
 @dataclass
 class Command:
     """The result of one period."""
@@ -157,6 +133,7 @@ class ControlLoop:
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
         self.config, self.use_feedforward, self.delays, self.valve = config, use_feedforward, delays, valve
         self.plate_only = plate_only
+        self._hysteresis = HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant)
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
@@ -308,21 +285,13 @@ class ControlLoop:
         acting = now + self.delays.command  # when this period's command takes effect
         x_ref, u_ff = self._reference_state(self._reference_at(acting))
         if now - self._running_since < self.config.warmup:
-            self._applied = np.zeros(2)
-            return self._command(self._applied, failsafe.MODE_WAITING, 0, self._restart_reason, x_ref)
+            return self._command(np.zeros(2), failsafe.MODE_WAITING, 0, self._restart_reason, x_ref)
         state = self.estimator.predicted(self._held(now, acting)[::-1]) if self.delays.command else estimate
         law_input = LawInput(state, x_ref, u_ff, self._applied.copy(), self._preview(acting))
         output = self.law.command(law_input)
-        p = self.params
-        low, high = p.valve_min_voltage - p.valve_neutral_voltage, p.valve_max_voltage - p.valve_neutral_voltage
-        # the estimator's model has no dead band: it is told the opening, the valve gets the compensated command
-        self._applied = np.clip(output.u, low, high)
-        sent = self.valve.voltage(output.u)
+        opening = self._hysteresis.opening(acting, output.u) if self._hysteresis.active else output.u
         message = "" if self._reference_fresh(now) else "reference stale: holding its last position"
-        saturated = (sent < low) | (sent > high)
-        return self._command(
-            self._applied, failsafe.MODE_ACTIVE, 0, message, x_ref, saturated, output, np.clip(sent, low, high)
-        )
+        return self._command(output.u, failsafe.MODE_ACTIVE, 0, message, x_ref, output, opening)
 
     def _fuse(self, now: float) -> str | None:
         """Fuse the pending samples; on a touchscreen jump restart the estimator and say why."""
@@ -408,8 +377,7 @@ class ControlLoop:
         """Valves neutral through a sensor outage; the estimator keeps predicting from the
         commands applied, so the loop resumes without a restart when fresh data returns."""
         self._predict(self._last_step - dt, self._last_step)
-        self._applied = np.zeros(2)
-        return self._command(self._applied, failsafe.MODE_FAILSAFE, faults, "; ".join(reasons), None)
+        return self._command(np.zeros(2), failsafe.MODE_FAILSAFE, faults, "; ".join(reasons), None)
 
     def _neutral(self, now: float, faults: int, reasons: list[str]) -> Command:
         """Valves neutral, estimator reset; it restarts (with a warm-up) once the faults clear."""
@@ -418,17 +386,23 @@ class ControlLoop:
         self._running_since = None
         for samples in (self._touch, self._imu):
             samples.pending.clear()
-        self._applied = np.zeros(2)
         waiting = (self._touch.last_stamp is None and not self.plate_only) or self._imu.last_stamp is None
         mode = failsafe.MODE_WAITING if waiting else failsafe.MODE_FAILSAFE
-        return self._command(self._applied, mode, faults, "; ".join(reasons), None)
+        return self._command(np.zeros(2), mode, faults, "; ".join(reasons), None)
 
-    def _command(self, applied, mode, faults, message, x_ref, saturated=None, law=None, sent=None) -> Command:
-        """``applied`` [V off neutral] drives the estimator; ``sent`` (default: applied) goes to the valves."""
-        self._history.appendleft((self._last_step, applied.copy()))
+    def _command(self, u, mode, faults, message, x_ref, law=None, opening=None) -> Command:
+        """``u`` [V off neutral], within the valves' range, drives the estimator (its model has
+        neither dead band nor hysteresis); the valves get ``opening`` (default: u) compensated."""
+        p = self.params
+        low, high = p.valve_min_voltage - p.valve_neutral_voltage, p.valve_max_voltage - p.valve_neutral_voltage
+        self._applied = np.clip(u, low, high)
+        opening = self._applied if opening is None else opening
+        sent = self.valve.voltage(opening)
+        self._hysteresis.sent(self._last_step + self.delays.command, np.clip(opening, low, high))
+        self._history.appendleft((self._last_step, self._applied.copy()))
         return Command(
-            voltage=self.params.valve_neutral_voltage + (applied if sent is None else sent),
-            saturated=np.zeros(2, bool) if saturated is None else saturated,
+            voltage=p.valve_neutral_voltage + np.clip(sent, low, high),
+            saturated=(sent < low) | (sent > high),
             mode=mode,
             faults=faults,
             message=message,

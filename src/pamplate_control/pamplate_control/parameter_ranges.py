@@ -53,6 +53,8 @@ CONTROLLER = {
     "delay.sensor": Range(0.0, 0.1),  # [s]
     "valve.dead_band": Range(0.0, 1.0),  # [V] a tenth of the valve's 5 V span
     "valve.dead_band_smoothing": Range(0.0, 1.0),  # [V]
+    "valve.hysteresis": Range(0.0, 1.0e5),  # [Pa] a sixth of the supply's pressure difference
+    "valve.hysteresis_width": Range(1.0e2, 1.0e6),  # [Pa]
     "disturbance.level_drift": Range(0.0, 10.0),  # [rad/sqrt(s)] 0: not estimated
     "disturbance.input_drift": Range(0.0, 10.0),  # [V/sqrt(s)]
     "disturbance.initial_level": Range(0.0, 0.5),  # [rad]
