@@ -3,6 +3,7 @@
 REALISTIC ranges alone, at the top of its range, on the nominal plant (one batch run).
 
     python bench/robustness_effects.py [--design-delay 0.0125] [--design-dead-band 0.1] [--design-hysteresis 1.5e4]
+                                       [--design-params config/muscle_spring.yaml]
 
 One plant per effect (the muscle spring is muscle_length and mean_pressure together), all
 from 10 cm off centre for 4 s with the controller of config/controller.yaml designed for
@@ -16,9 +17,10 @@ import argparse
 import os
 import time
 from dataclasses import fields
+from pathlib import Path
 
 import numpy as np
-from bench_robustness import IMU, PARAMS, ROOT, TOUCH, bench_config, error
+from bench_robustness import IMU, ROOT, TOUCH, bench_config, design_params, error
 from pamplate_control.closed_loop import run_rig
 from pamplate_sim.effects import PlantEffects
 from pamplate_sim.randomize import REALISTIC
@@ -33,6 +35,9 @@ def main() -> None:
                         help="[V] valve dead band compensated (default: controller.yaml's)")
     parser.add_argument("--design-hysteresis", type=float,
                         help="[Pa] muscle hysteresis compensated (default: controller.yaml's)")
+    parser.add_argument("--design-params", type=Path,
+                        help="plant.yaml-format overlay (e.g. config/muscle_spring.yaml): the design and the "
+                        "nominal plant the effects are added to")
     args = parser.parse_args()
     groups = [(name,) for name in REALISTIC if name not in SPRING] + [SPRING]
     n = len(groups)
@@ -46,7 +51,7 @@ def main() -> None:
     start = np.zeros((n, 10))
     start[:, 0] = 0.1
     began = time.perf_counter()
-    run = run_rig(PARAMS, config, TOUCH, IMU, start, 4.0, seed=1, effects=PlantEffects(**values),
+    run = run_rig(design_params(args.design_params), config, TOUCH, IMU, start, 4.0, seed=1, effects=PlantEffects(**values),
                   command_delay=args.design_delay)
     e, late = error(run), run.t >= 3.0
     print(f"{time.perf_counter() - began:.0f} s wall, load average {os.getloadavg()[0]:.2f}\n")
