@@ -51,8 +51,8 @@ def main() -> None:
     start = np.zeros((n, 10))
     start[:, 0] = 0.1
     began = time.perf_counter()
-    run = run_rig(design_params(args.design_params), config, TOUCH, IMU, start, 4.0, seed=1, effects=PlantEffects(**values),
-                  command_delay=args.design_delay)
+    run = run_rig(design_params(args.design_params), config, TOUCH, IMU, start, 4.0, seed=1,
+                  effects=PlantEffects(**values), command_delay=args.design_delay)
     e, late = error(run), run.t >= 3.0
     print(f"{time.perf_counter() - began:.0f} s wall, load average {os.getloadavg()[0]:.2f}\n")
     print("| effect (top of its range) | left the plate | last second: mean / max error | peak plate angle |")
