@@ -133,7 +133,9 @@ class ControlLoop:
         self.params, self.law, self.estimator, self.feedforward = params, law, estimator, feedforward
         self.config, self.use_feedforward, self.delays, self.valve = config, use_feedforward, delays, valve
         self.plate_only = plate_only
-        self._hysteresis = HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant)
+        self._hysteresis = (
+            HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant) if valve.hysteresis else None
+        )
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False
         self._reference: tuple[float, np.ndarray] | None = None
@@ -289,7 +291,7 @@ class ControlLoop:
         state = self.estimator.predicted(self._held(now, acting)[::-1]) if self.delays.command else estimate
         law_input = LawInput(state, x_ref, u_ff, self._applied.copy(), self._preview(acting))
         output = self.law.command(law_input)
-        opening = self._hysteresis.opening(acting, output.u) if self._hysteresis.active else output.u
+        opening = output.u if self._hysteresis is None else self._hysteresis.opening(acting, output.u)
         message = "" if self._reference_fresh(now) else "reference stale: holding its last position"
         return self._command(output.u, failsafe.MODE_ACTIVE, 0, message, x_ref, output, opening)
 
@@ -398,7 +400,8 @@ class ControlLoop:
         self._applied = np.clip(u, low, high)
         opening = self._applied if opening is None else opening
         sent = self.valve.voltage(opening)
-        self._hysteresis.sent(self._last_step + self.delays.command, np.clip(opening, low, high))
+        if self._hysteresis is not None:
+            self._hysteresis.sent(self._last_step + self.delays.command, np.clip(opening, low, high))
         self._history.appendleft((self._last_step, self._applied.copy()))
         return Command(
             voltage=p.valve_neutral_voltage + np.clip(sent, low, high),

@@ -10,8 +10,8 @@ torque is K dp and dp follows K_v u with the valve's lag. Two effects of a real 
 * the muscles' **hysteresis** (Bouc-Wen, torque K (dp - H z)): :class:`HysteresisCompensator`
   follows dp and z through a model of the valve driven by what was sent, and opens the
   valve so that dp - H z is what the design model's dp would be under the law's command
-  (u + H z / K_v while z is saturated). z forgets its past within a few W of travel, so a model that
-  drifts from the plant (gain, dead band, flow) catches up on the next large move.
+  (u + H z / K_v while z is saturated). z forgets its past within a few W of travel, so a
+  model that drifts from the plant (gain, dead band, flow) catches up on the next large move.
 
 The estimator is told u, not what was sent: its model has neither effect.
 """
@@ -69,16 +69,14 @@ class HysteresisCompensator:
     """dp and z of both axes, followed from the commands sent as they act on the valves."""
 
     def __init__(self, compensation: ValveCompensation, valve_gain: float, valve_time_constant: float):
+        if not compensation.hysteresis > 0:
+            raise ValueError("no hysteresis to compensate (valve.hysteresis is 0)")
         self.hysteresis, self.width = compensation.hysteresis, compensation.hysteresis_width
         self.valve_gain, self.time_constant = valve_gain, valve_time_constant
         self.time: float | None = None  # [s] of the model's state
         self.dp = np.zeros(2)  # [Pa]
         self.z = np.zeros(2)
         self._acting = np.zeros(2)  # [V off neutral] on the valves since self.time
-
-    @property
-    def active(self) -> bool:
-        return self.hysteresis > 0
 
     def advance(self, time: float) -> None:
         """The model to ``time`` under the command acting (the valve's lag, exactly)."""
