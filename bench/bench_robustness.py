@@ -49,6 +49,10 @@ TOUCH, IMU = load_sensor_configs(ROOT / "config" / "simulator.yaml")
 SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 4.0, 10.0, 4.0
 BAND = 0.005  # [m] settled: within 5 mm from then on
 STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
+#: [Pa] hysteresis compensated for plants drawing 0-15 kPa: too much is a relay that pushes
+#: the way the pressure moves; the middle (7.5 kPa) lost a plant of 1.4 kPa that 4 kPa kept
+#: (20 plants, docs/control.md).
+BENCH_HYSTERESIS = 4.0e3
 
 
 def bench_config(path: Path, design_delay: float, dead_band: float | None, hysteresis: float | None = None):
@@ -153,8 +157,7 @@ def main() -> None:
                         help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
                         "much compensation costs less than too little, docs/control.md; 0 with --no-effects)")
     parser.add_argument("--design-hysteresis", type=float,
-                        help="[Pa] muscle hysteresis compensated (default: the middle of REALISTIC's range; "
-                        "0 with --no-effects)")
+                        help=f"[Pa] muscle hysteresis compensated (default {BENCH_HYSTERESIS:g}, 0 with --no-effects)")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
@@ -163,7 +166,7 @@ def main() -> None:
     if args.design_dead_band is None:  # the plants' valves have a dead band only with the effects
         args.design_dead_band = REALISTIC["dead_band"][1] if effects else 0.0
     if args.design_hysteresis is None:
-        args.design_hysteresis = sum(REALISTIC["hysteresis"]) / 2 if effects else 0.0
+        args.design_hysteresis = BENCH_HYSTERESIS if effects else 0.0
     config = bench_config(args.controller, args.design_delay, args.design_dead_band, args.design_hysteresis)
     design = design_params(args.design_params)
     began, cpu = time.perf_counter(), time.process_time()

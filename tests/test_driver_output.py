@@ -136,11 +136,18 @@ def test_a_device_that_stops_reading_gets_a_bounded_few_and_then_neutral(board):
     stamps: dict[int, int] = {}
     burst(bridge, 0.3, 0.005, stamps)
     arduino.deaf(1.0)
+    deaf_until = time.monotonic() + 1.0
     calls = burst(bridge, 1.5, 0.001, stamps)  # the stall, and 0.5 s after it
     time.sleep(0.3)
     received = [r for r in arduino.received if r.time >= arduino.received[0].time]
-    stale = [r for r in received if r.sequence in stamps and r.time - stamps[r.sequence] * 1e-9 > MAX_AGE]
+    # Stale from the stall: offered before it ended and read more than max_age later. One
+    # offered after it and read late is the emulated device's lateness (a thread of this
+    # process; beside two CPU hogs one was read 0.20 s after its stamp): the driver's part,
+    # never writing a command older than max_age, is judged at the write.
+    stale = [r for r in received if r.sequence in stamps and stamps[r.sequence] * 1e-9 < deaf_until
+             and r.time - stamps[r.sequence] * 1e-9 > MAX_AGE]
     assert 0 < len(stale) <= MAX_IN_FLIGHT, [r.time - stamps[r.sequence] * 1e-9 for r in stale]
+    assert bridge.link.output.counters.max_age_ns <= MAX_AGE * 1e9
     # What was stale came in one read, and that read ended in a neutral: the valves followed it for no cycle.
     reads = {r.read for r in stale}
     assert len(reads) == 1

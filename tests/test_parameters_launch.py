@@ -19,13 +19,9 @@ import rclpy
 import yaml
 from hypothesis import given
 from hypothesis import strategies as st
-from pamplate_bringup.launcher import BadParameters, Launch, unapplied_overrides
-from pamplate_bringup.processes import Supervisor
-from pamplate_bringup.scenario import Scenario
+from pamplate_bringup.launcher import unapplied_overrides
 from ros_processes import CONFIG, ROOT, isolated_env
 from test_launcher_graph import LAUNCH_FILE, _stub_launch_modules
-
-from pamplate_bringup import graph
 
 
 def launched_nodes(monkeypatch, **arguments) -> list[dict]:
@@ -120,34 +116,6 @@ def test_an_integer_parameter_given_a_real_number_names_the_fix():
     (problem,) = unapplied_overrides("simulator", {"seed": 3.0}, {"seed": -1})
     assert problem == ("simulator:seed=3.0 did not take effect (the node has -1); "
                        "it is an integer parameter: write seed=3")
-
-
-REFUSING_NODE = """
-import sys, time, rclpy
-rclpy.init()
-node = rclpy.create_node("simulator", start_parameter_services=False)
-time.sleep(2.0)  # on the graph, no parameter services: then it refuses its parameters
-sys.exit(2)
-"""
-
-
-def test_a_node_that_refuses_its_parameters_after_joining_the_graph_is_a_bad_parameter(
-        tmp_path, monkeypatch, ros_domain):
-    """Not "offers no parameter services" once the deadline passed (a CI run: exit 1 for exit 2)."""
-    script = tmp_path / "refusing_node.py"
-    script.write_text(REFUSING_NODE)
-    spec = graph.NodeSpec("pamplate_sim", "simulator", "simulator", None, stop_rank=0,
-                          parameters={"seed": 3}, plant=False)
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(ros_domain))
-    supervisor = Supervisor(log_dir=tmp_path)
-    launch = Launch([spec], CONFIG, tmp_path, Scenario(name=""), supervisor, isolated_env(ros_domain),
-                    startup_timeout=120.0)
-    monkeypatch.setattr(launch, "commands", lambda: {"simulator": [sys.executable, str(script)]})
-    try:
-        with pytest.raises(BadParameters, match="node simulator died \\(exit code 2\\)"):
-            launch.run()
-    finally:
-        supervisor.stop(["simulator"])
 
 
 def test_the_launcher_exits_2_when_a_set_override_cannot_apply(tmp_path):

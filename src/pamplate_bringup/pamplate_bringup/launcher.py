@@ -280,11 +280,14 @@ class Launch:
                     missing = ["simulator running"]
                 elif resumed.exception() is not None or not resumed.result().results[0].successful:
                     raise RunFailed(f"could not resume the simulator: {resumed.exception() or resumed.result()}")
-            # The simulated ball lies on the plate from the start: wait for the closed loop.
-            if not missing and self.scenario.mode == "sim" and "controller" in names and not runner.controller_active:
-                last = f"last status: {runner.controller_message!r}" if runner.controller_mode is not None \
-                    else "no status received"
-                missing = [f"controller status ACTIVE ({last})"]
+            # The controller is on the graph before its design is done (seconds on a busy
+            # machine): it runs once it says so. The simulated ball lies on the plate from the
+            # start: there, wait for the closed loop.
+            if not missing and "controller" in names:
+                if runner.controller_mode is None:
+                    missing = ["controller status (none received: still designing?)"]
+                elif self.scenario.mode == "sim" and not runner.controller_active:
+                    missing = [f"controller status ACTIVE (last status: {runner.controller_message!r})"]
             now = time.monotonic()
             if missing:
                 complete_since = None
