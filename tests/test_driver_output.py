@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import time
 
 import pytest
@@ -57,6 +58,21 @@ def test_no_more_than_max_in_flight_unechoed_then_one_neutral_behind_them():
     assert path.take(111 * MS) == (command(100), 111 * MS)
 
 
+def test_an_echo_received_before_a_frame_was_written_confirms_nothing():
+    path = OutputPath(100 * MS)
+    for k in range(1, MAX_IN_FLIGHT + 1):
+        path.offer(command(k), k * MS)
+        path.written(*path.take(k * MS), k * MS)
+    frame, stamp = path.take(101 * MS)  # the stale neutral: sequence 0
+    path.written(frame, stamp, 101 * MS)
+    path.echoed(0, 100 * MS)  # a device that applied nothing yet echoes 0 too
+    assert path.counters.last_echo_ns == 0
+    path.offer(command(99), 102 * MS)
+    assert path.take(102 * MS) is None  # still MAX_IN_FLIGHT unconfirmed
+    path.echoed(0, 105 * MS)
+    assert path.counters.last_echo_ns == 4 * MS and path.take(105 * MS) == (command(99), 102 * MS)
+
+
 def test_an_echo_confirms_that_command_and_every_one_before_it():
     path = OutputPath(100 * MS)
     for k in (1, 2, 3):
@@ -70,11 +86,11 @@ def test_an_echo_confirms_that_command_and_every_one_before_it():
 
 # Through a pty --------------------------------------------------------------------------
 
-def make_bridge(board: EmulatedArduino) -> Bridge:
+def make_bridge(board: EmulatedArduino, clock=time.monotonic_ns) -> Bridge:
     parameters = driver_parameters()
     return Bridge(link_config(board.link), CommandConfig(0.05, 0.1, MAX_AGE),
                   TouchscreenCalibration.from_mapping(parameters["touchscreen"]),
-                  ImuCalibration.from_mapping(parameters["imu"]), (0.0, 10.0), time.monotonic_ns,
+                  ImuCalibration.from_mapping(parameters["imu"]), (0.0, 10.0), clock,
                   lambda sample: None, lambda sample: None, lambda level, text: None)
 
 
@@ -100,10 +116,14 @@ def ages(board: EmulatedArduino, stamps: dict[int, int]) -> list[float]:
 
 @pytest.fixture
 def board(tmp_path, request):
+    yield from connected_board(tmp_path, getattr(request, "param", None))
+
+
+def connected_board(tmp_path, read_per_cycle=None, clock=time.monotonic_ns):
     rig = default_rig(seed=2)
     rig.place_ball(0.0, 0.0, hold=True)
-    with EmulatedArduino(tmp_path / "ttyEMU", rig, read_per_cycle=getattr(request, "param", None)) as emulated:
-        bridge = make_bridge(emulated)
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, read_per_cycle=read_per_cycle) as emulated:
+        bridge = make_bridge(emulated, clock)
         bridge.start()
         try:
             assert wait_until(lambda: bridge.link.hello is not None and bridge.sensor_frames > 20, 10.0)
@@ -166,6 +186,23 @@ def test_diagnostics_report_the_output_ages_and_drops(board):
     last, oldest = (float(v) for v in values["command age at write [ms] (last / max)"].split(" / "))
     assert 0 <= last <= oldest <= MAX_AGE * 1e3
     assert float(values["command echo after write [ms] (last / max)"].split(" / ")[0]) > 0
+
+
+def test_a_slow_writer_never_sees_an_echo_before_its_write(tmp_path):
+    """A writer preempted around its write must not see the echo "before" the write (a CI run
+    beside two CPU hogs reported -0.0 ms): here its every clock reading takes 50 ms, so the
+    stale neutral (sequence 0) is written while the device still echoes 0 from its start."""
+
+    def slow_for_the_writer() -> int:
+        if threading.current_thread().name == "serial-writer":
+            time.sleep(0.05)
+        return time.monotonic_ns()
+
+    for _, bridge in connected_board(tmp_path, clock=slow_for_the_writer):
+        burst(bridge, 0.5, 0.01, {})
+        time.sleep(0.2)
+        counters = bridge.link.output.counters
+        assert bridge.link.commands_written > 3 and counters.last_echo_ns > 0, counters
 
 
 def test_a_command_call_never_waits_for_a_full_port(board):

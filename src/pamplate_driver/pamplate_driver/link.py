@@ -197,11 +197,14 @@ class SerialLink:
                 if item is None:
                     wait = self.output.wake_after_ns(now)
                     self._output_lock.wait(timeout=0.1 if wait is None else min(wait * 1e-9 + 1e-4, 0.1))
-                elif not self._write(*item):
+                elif not self._write(*item, now):
                     self._output_lock.wait(timeout=WRITE_RETRY)
 
-    def _write(self, frame: Frame, stamp_ns: int | None) -> bool:
-        """One frame to the OS without waiting (the output lock held); False: try again later."""
+    def _write(self, frame: Frame, stamp_ns: int | None, now_ns: int) -> bool:
+        """One frame to the OS without waiting (the output lock held); False: try again later.
+
+        ``now_ns``, taken before the write, is its time: a writer preempted after the write
+        (a busy machine) would otherwise see the echo "before" it."""
         port = self._port
         try:
             if isinstance(frame, Command) and port.out_waiting:
@@ -221,7 +224,7 @@ class SerialLink:
             self.output.counters.short_writes += 1
             return False
         self._tx_sequence = (self._tx_sequence + 1) & 0xFFFF
-        self.output.written(frame, stamp_ns, self._clock_ns())
+        self.output.written(frame, stamp_ns, now_ns)
         self.commands_written += stamp_ns is not None
         return True
 

@@ -90,7 +90,9 @@ class OutputPath:
 
         True when a command waits in the slot (the writer has something to do)."""
         for k, entry in enumerate(self._in_flight):
-            if entry.sequence == command_sequence:
+            # Received before it was written, the echo is of an earlier frame: the stale neutral
+            # carries sequence 0, which a device echoes until it applies its first command.
+            if entry.sequence == command_sequence and now_ns >= entry.written_ns:
                 echo = now_ns - entry.written_ns
                 self.counters.last_echo_ns = echo
                 self.counters.max_echo_ns = max(self.counters.max_echo_ns, echo)
