@@ -5,7 +5,9 @@ separate process. Nodes must come up (their node name appears on the graph) and 
 cleanly on SIGINT (Ctrl-C) with exit code 0; command-line tools must answer ``--help``.
 """
 
+import signal
 import subprocess
+import sys
 
 import pytest
 from ament_index_python.packages import get_package_prefix
@@ -63,3 +65,35 @@ def test_runs_like_ros2_run(package, name, ros_node, tmp_path):
     finally:
         code = stop(process)
     assert code == 0, f"exit code {code} on SIGINT:\n{log.read_text()}"
+
+
+SLOW_START = """
+import time
+from pamplate_runtime import node_runtime
+
+
+def make_node():  # a design that takes long on a busy machine
+    print("building", flush=True)
+    time.sleep(60.0)
+    raise SystemExit(3)
+
+
+node_runtime.run("slow_start", make_node, args=[])
+"""
+
+
+def test_a_signal_during_the_start_up_ends_it_at_once(tmp_path, ros_domain):
+    """Beside two CPU hogs the controller's design took longer than the tests' 10 s stop
+    timeout, and a SIGINT then was acted on only once it was done: killed (-9)."""
+    script = tmp_path / "slow_start.py"
+    script.write_text(SLOW_START)
+    process = subprocess.Popen([sys.executable, str(script)], env=isolated_env(ros_domain), stdout=subprocess.PIPE,
+                               text=True)
+    try:
+        assert process.stdout.readline().strip() == "building"
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=30) == 0  # not 3, 60 s later
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()

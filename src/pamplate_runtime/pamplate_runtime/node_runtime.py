@@ -31,6 +31,15 @@ BAD_DECLARATION = (InvalidParameterValueException, InvalidParameterTypeException
 RCLError = rclpy_implementation.RCLError
 
 _stop = threading.Event()
+#: Set while ``make_node`` builds the node: a signal then ends the start-up at once (a
+#: controller's design took 14 s beside two CPU hogs, longer than a 10 s stop timeout).
+_starting = threading.Event()
+
+
+def _on_signal(*_) -> None:
+    _stop.set()
+    if _starting.is_set():
+        raise KeyboardInterrupt  # nothing commanded yet: no safe state to publish
 
 
 def init_with_python_signals(args=None) -> None:
@@ -40,11 +49,12 @@ def init_with_python_signals(args=None) -> None:
     an exception raised inside rclpy's C++ ``take`` comes out as a RuntimeError; either
     way Ctrl-C exited 1 without the node's clean-up. Here a signal only sets a flag:
     the spin loop ends between two callbacks, the context still valid, so ``main`` can
-    publish its safe state and exit 0. The participant is kept off DDS shared memory
+    publish its safe state and exit 0 (while :func:`run` builds the node, a signal ends
+    the start-up at once, exit 0). The participant is kept off DDS shared memory
     (:mod:`pamplate_runtime.dds`: a tool joining the graph stalled every publisher).
     """
     for number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(number, lambda *_: _stop.set())
+        signal.signal(number, _on_signal)
     changes, transports = dds.udp_only(os.environ, installed_config("pamplate_runtime", "fastdds_loopback.xml"))
     os.environ.update(changes)  # read by rmw_fastrtps when rclpy.init creates the participant
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -207,11 +217,17 @@ def run(name: str, make_node, args=None, before_destroy=None, step=None, start_e
         init_with_python_signals(args)
     except (ValueError, RCLError) as error:
         _refuse(name, "bad parameter", error)
+    _starting.set()
     try:
         node = make_node()
         check_given_parameters(node, argv)
+    except KeyboardInterrupt:  # a signal during the start-up
+        rclpy.try_shutdown()
+        return
     except (*start_errors, *BAD_DECLARATION) as error:
         _refuse(name, "bad parameter" if isinstance(error, (ValueError, *BAD_DECLARATION)) else "cannot start", error)
+    finally:
+        _starting.clear()
     between_polls = None if step is None else step(node)
     keep_startup_objects_out_of_gc(node)
     latency = contextlib.nullcontext()
