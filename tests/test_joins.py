@@ -150,6 +150,9 @@ from pathlib import Path
 from joins import run_fresh
 from ros_processes import STARTUP, isolated_env
 from test_joins import graph_processes
+# Ctrl-C's KeyboardInterrupt even when started as a background job, which inherits SIGINT
+# ignored (a stress run of the suite behind "&" hung here for the test's 280 s)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 env = isolated_env()
 print(env["ROS_DOMAIN_ID"], flush=True)
 import faulthandler, threading
