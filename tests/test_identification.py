@@ -38,6 +38,7 @@ from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
 from pamplate_control.failsafe import MODE_ACTIVE
 from pamplate_control.identification import (
     AXES,
+    Estimate,
     Recording,
     combine,
     identify,
@@ -102,6 +103,21 @@ def test_a_recording_too_short_or_without_commands_is_refused():
                       np.tile([0.0, 0.0, 9.81], (50, 1)))
     with pytest.raises(ValueError, match="too few samples"):
         identify(short)
+
+
+def test_an_axis_whose_loop_gain_is_not_positive_gives_no_overlay():
+    # A 0.1 V valve dead band under the 0.1 V excitation gave -33 and -14 rad/s^2/V
+    # (docs/control.md): a design on that would have its gain's sign wrong.
+    estimates = {name: {"loop_gain": Estimate(gain, 5.0), "valve_time_constant": Estimate(0.05, 1e-3),
+                        "delay": Estimate(0.01, 1e-3), "tilt_gain": Estimate(0.0, 1.0)}
+                 for name, gain in (("x", 230.0), ("y", -14.0))}
+    with pytest.raises(ValueError, match="axis y: the identified loop gain -14 rad/s\\^2/V is not positive"):
+        plant_overlay(estimates, NOMINAL)
+    estimates["y"]["loop_gain"] = Estimate(math.nan, 5.0)
+    with pytest.raises(ValueError, match="axis y: the identified loop gain nan"):
+        plant_overlay(estimates, NOMINAL)
+    estimates["y"]["loop_gain"] = Estimate(357.0, 5.0)
+    assert plant_overlay(estimates, NOMINAL).valve_gain.value == pytest.approx(NOMINAL.valve_gain, rel=0.01)
 
 
 def test_the_lag_integral_is_the_exact_solution():

@@ -402,6 +402,14 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     inverse-variance means of the axes, and so the muscle stiffness that the axes' tilt gains
     give on the base's inertia (0 when they give less: the plant has no negative spring)."""
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
+    for name, gain in zip(AXES, gains, strict=True):
+        if not (np.isfinite(gain) and gain > 0):
+            # measured (docs/control.md): a valve dead band as wide as the excitation, or a strong
+            # muscle spring under a loop designed without it, give such gains
+            raise ValueError(
+                f"axis {name}: the identified loop gain {gain:.4g} rad/s^2/V is not positive: the experiment "
+                f"did not move the plate as the linear model assumes (a valve dead band or muscle hysteresis as "
+                f"large as excitation.amplitude, a muscle spring the plate loop was not designed for); no overlay")
     gain_std = np.array([estimates[n]["loop_gain"].std for n in AXES])
     ratio = gains / loop_gains(base)
     scale = float(np.exp(np.mean(np.log(ratio))))
