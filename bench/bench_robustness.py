@@ -8,6 +8,9 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
     python bench/bench_robustness.py --no-effects    # parameters only (every one within +-20 %)
     python bench/bench_robustness.py --design-params identified.yaml   # designed on an overlay
     python bench/bench_robustness.py --controller old_controller.yaml  # another controller.yaml
+    python bench/bench_robustness.py --design-delay own   # each plant's controller told its delay
+    python bench/bench_robustness.py --identified         # each plant's controller designed on what
+                                                          # a plate-only experiment on it identified
 
 Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
 +-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
@@ -16,9 +19,15 @@ sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s ci
 The plants are drawn around the nominal plant.yaml; the controller (``--controller``,
 default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
 ``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
-parameters) in their place, with ``--design-delay`` as its command delay and
+parameters) in their place, with ``--design-delay`` as its command delay (``own``: each
+plant's controller designed for that plant's mean command delay, as the identification
+of issue 15 part 2 estimates it, within 2 ms) and
 ``--design-dead-band`` and ``--design-hysteresis`` as the valves' dead band and the
-muscles' hysteresis it compensates. Targets
+muscles' hysteresis it compensates. ``--identified`` runs the plate-only identification
+experiment of config/experiments.yaml (no ball, PRBS under the plate-angle loop, the same
+effects and delays) on every plant first, and designs each plant's controller on the
+valve gain, valve lag, muscle stiffness and command delay identified on it
+(pamplate_control.identification, as the ``identify`` tool would from its bags). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -27,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -35,10 +45,13 @@ import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 
+from identification_runs import excited_runs  # noqa: E402
 from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
 from pamplate_control.control_loop import LoopDelays  # noqa: E402
+from pamplate_control.identification import combine, identify, loop_gains, plant_overlay  # noqa: E402
 from pamplate_control.trajectories import Circle  # noqa: E402
 from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
 from pamplate_sim.randomize import REALISTIC, sample_plants  # noqa: E402
@@ -53,6 +66,10 @@ STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last seco
 #: the way the pressure moves; the middle (7.5 kPa) lost a plant of 1.4 kPa that 4 kPa kept
 #: (20 plants, docs/control.md).
 BENCH_HYSTERESIS = 4.0e3
+#: [s] the command delay designed for by default: the middle of the plants' 5-20 ms.
+DESIGN_DELAY = 0.0125
+#: ``--design-delay`` for a controller per plant, designed for that plant's own delay.
+OWN = "own"
 
 
 def bench_config(path: Path, design_delay: float, dead_band: float | None, hysteresis: float | None = None):
@@ -64,6 +81,49 @@ def bench_config(path: Path, design_delay: float, dead_band: float | None, hyste
     return replace(config, delay=LoopDelays(design_delay, 0.0),
                    valve=replace(valve, dead_band=valve.dead_band if dead_band is None else dead_band,
                                  hysteresis=valve.hysteresis if hysteresis is None else hysteresis))
+
+
+def mean_delays(plants) -> np.ndarray:
+    """[s] each plant's mean command delay (its delay and half its uniform jitter)."""
+    return plants.command_delay + plants.command_jitter / 2
+
+
+def per_plant(config, delays: np.ndarray) -> list:
+    """One controller per plant, ``config`` designed for that plant's command delay [s]."""
+    return [replace(config, delay=LoopDelays(float(d), 0.0)) for d in delays]
+
+
+def identified(plants, effects: bool, design: PlantParams, duration: float,
+               fallback_delay: float) -> tuple[list[PlantParams], np.ndarray]:
+    """Each plant's design and command delay [s], identified from a plate-only experiment on it
+    (``duration`` s, from 1 s on), the controller designed on ``design`` holding the plate. A
+    plant whose identification gives no overlay keeps ``design`` and ``fallback_delay``."""
+    recorded = excited_runs(plants.params, plants.effects if effects else None,
+                            Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
+                            ball=False, imu_config=IMU)
+    designs, delays = [], []
+    print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | warning |")
+    print("| --- | --- | --- | --- |")
+    for i, r in enumerate(recorded):
+        axes = identify(r.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+        warnings = [w for axis in axes.values() for w in axis.warnings]
+        try:
+            overlay = plant_overlay(combine([axes]), PARAMS)
+        except ValueError as refused:
+            designs.append(design)
+            delays.append(fallback_delay)
+            print(f"| {i} | - | - / {mean_delays(plants)[i] * 1e3:.1f} | {refused}: designed on the nominal design |")
+            continue
+        designs.append(overlay.params)
+        delays.append(overlay.command_delay.value)
+        ratio = loop_gains(overlay.params) * overlay.gain_mismatch / loop_gains(plants.params[i])
+        print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {mean_delays(plants)[i] * 1e3:.1f} | "
+              f"{'; '.join(warnings)} |", flush=True)
+    return designs, np.array(delays)
+
+
+def design_delay(text: str) -> float | str:
+    return text if text == OWN else float(text)
 
 
 def error(run) -> np.ndarray:
@@ -85,7 +145,8 @@ def design_params(overlay: Path | None) -> PlantParams:
         raise SystemExit(f"{overlay}: {error}") from None
 
 
-def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None, design=PARAMS):
+def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None, design=PARAMS,
+               designs=None):
     n = len(plants.params)
     return run_rig(
         design,
@@ -100,13 +161,14 @@ def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float
         effects=plants.effects if effects else None,
         command_delay=Delay(plants.command_delay, plants.command_jitter),
         sensor_delay=Delay(plants.sensor_delay),
+        designs=designs,
     )
 
 
-def measure(plants, effects: bool, config, design: PlantParams) -> dict[str, np.ndarray]:
+def measure(plants, effects: bool, config, design: PlantParams, designs=None) -> dict[str, np.ndarray]:
     start = np.zeros(10)
     start[0] = 0.1
-    settle = run_plants(plants, effects, config, start, SETTLE_SECONDS, design=design)
+    settle = run_plants(plants, effects, config, start, SETTLE_SECONDS, design=design, designs=designs)
     e = error(settle)
     outside = e > BAND
     last_out = np.array([settle.t[np.flatnonzero(col)[-1]] if col.any() else 0.0 for col in outside.T])
@@ -114,7 +176,7 @@ def measure(plants, effects: bool, config, design: PlantParams) -> dict[str, np.
     circle = Circle(0.0, 0.0, 0.1, 10.0)
     on_circle = np.zeros(10)
     on_circle[[0, 2]], on_circle[[1, 3]] = circle.sample(0.0)[:2]
-    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle, design)
+    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle, design, designs)
     ec = error(tracked)[tracked.t >= CIRCLE_FROM]
     stable = ~settle.left_plate & ~tracked.left_plate & (e[late].max(axis=0) < STABLE)
     return {
@@ -148,11 +210,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plants", type=int, default=200, help="randomised plants")
     parser.add_argument("--seed", type=int, default=15, help="sampler seed (the plants are reproducible)")
-    parser.add_argument("--design-delay", type=float, default=0.0125, help="[s] command delay designed for")
+    parser.add_argument("--design-delay", type=design_delay, default=DESIGN_DELAY,
+                        help=f"[s] command delay designed for, or '{OWN}': each plant's own")
     parser.add_argument("--design-params", type=Path, help="plant.yaml-format overlay the controller is designed on")
     parser.add_argument("--controller", type=Path, default=ROOT / "config" / "controller.yaml",
                         help="controller.yaml to take the controller from")
     parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
+    parser.add_argument("--identified", action="store_true",
+                        help="design each plant's controller on what a plate-only experiment on it identified")
+    parser.add_argument("--experiment", type=float, default=12.0, help="[s] of each identification experiment")
     parser.add_argument("--design-dead-band", type=float,
                         help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
                         "much compensation costs less than too little, docs/control.md; 0 with --no-effects)")
@@ -167,14 +233,27 @@ def main() -> None:
         args.design_dead_band = REALISTIC["dead_band"][1] if effects else 0.0
     if args.design_hysteresis is None:
         args.design_hysteresis = BENCH_HYSTERESIS if effects else 0.0
-    config = bench_config(args.controller, args.design_delay, args.design_dead_band, args.design_hysteresis)
+    own = args.design_delay == OWN
+    config = bench_config(args.controller, 0.0 if own else args.design_delay, args.design_dead_band,
+                          args.design_hysteresis)
+    if own:
+        config = per_plant(config, mean_delays(plants))
     design = design_params(args.design_params)
     began, cpu = time.perf_counter(), time.process_time()
-    m = measure(plants, effects, config, design)
+    designs = None
+    if args.identified:
+        designs, delays = identified(plants, effects, design, args.experiment,
+                                     DESIGN_DELAY if own else args.design_delay)
+        config = per_plant(config, delays)
+    m = measure(plants, effects, config, design, designs)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
+    if args.identified:
+        on = f"each plant's identified parameters and delay ({args.experiment:g} s plate-only experiments on {on})"
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"designed on {on} for {args.design_delay * 1e3:g} ms, {args.design_dead_band:g} V dead band, "
+          f"designed on {on}{'' if args.identified else ' for '}"
+          f"{'' if args.identified else 'each plant its own delay' if own else f'{args.design_delay * 1e3:g} ms'}, "
+          f"{args.design_dead_band:g} V dead band, "
           f"{args.design_hysteresis:g} Pa hysteresis: "
           f"{seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)

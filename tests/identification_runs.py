@@ -72,25 +72,34 @@ def excited_run(plant: TruePlant, duration: float, seed: int = 0, design: PlantP
                 excitation: ExcitationConfig = EXCITATION, ball: bool = True) -> Recorded:
     """The controller designed on ``design``, excited, holding the ball at the centre of ``plant``;
     ``ball=False``: ``plant`` without a ball, the controller holding the plate level (``mode: plate``)."""
+    return excited_runs([plant.params], plant.effects, Delay(plant.command_delay), duration, seed, design,
+                        excitation, ball, plant.imu)[0]
+
+
+def excited_runs(params: list[PlantParams], effects: PlantEffects | None, command_delay: Delay, duration: float,
+                 seed: int = 0, design: PlantParams = NOMINAL, excitation: ExcitationConfig = EXCITATION,
+                 ball: bool = True, imu_config: ImuConfig = IMU) -> list[Recorded]:
+    """:func:`excited_run` for N plants in one batch (``effects`` of (2, N) arrays): one
+    Recorded per plant, its run the batch's."""
     touch: list = []
     imu: list = []
 
     def observe(kind, t, reading):
         (touch if kind == "touch" else imu).append((t, reading))
 
-    x0 = np.zeros(10)
+    x0 = np.zeros((len(params), 10))
     config = controller(excitation, GUESSED_DELAY, "ball" if ball else "plate")
-    run = run_rig(design, config, TOUCH, plant.imu, x0[None], duration, seed=seed, plant_params=[plant.params],
-                  command_delay=Delay(plant.command_delay), effects=plant.effects, observe=observe, ball=ball)
+    run = run_rig(design, config, TOUCH, imu_config, x0, duration, seed=seed, plant_params=params,
+                  command_delay=command_delay, effects=effects, observe=observe, ball=ball)
     x_times = np.array([t for t, _ in touch])
-    recording = Recording(
-        valve_t=run.t, valve=run.voltages[:, 0],
-        imu_t=np.array([t for t, _ in imu]),
-        gyro=np.array([r.gyro[0] for _, r in imu]), accel=np.array([r.accel[0] for _, r in imu]),
+    imu_t = np.array([t for t, _ in imu])
+    return [Recorded(run, Recording(
+        valve_t=run.t, valve=run.voltages[:, i],
+        imu_t=imu_t,
+        gyro=np.array([r.gyro[i] for _, r in imu]), accel=np.array([r.accel[i] for _, r in imu]),
         touch_t=x_times + TOUCH.x_to_y_delay,
-        touch=np.array([[r.x[0], r.y[0]] for _, r in touch]),
-        touching=np.array([bool(r.touching[0]) for _, r in touch]))
-    return Recorded(run, recording, x_times)
+        touch=np.array([[r.x[i], r.y[i]] for _, r in touch]),
+        touching=np.array([bool(r.touching[i]) for _, r in touch])), x_times) for i in range(len(params))]
 
 
 #: [s] of each settling run: from 10 cm the ball settles in 1.1-1.5 s.

@@ -7,6 +7,7 @@ settling about 1.5 s from 10 cm, circle RMS error about 1 mm.
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from pamplate_control.closed_loop import run_rig
 from pamplate_control.config import load_controller_config
 from pamplate_control.failsafe import MODE_ACTIVE, MODE_FAILSAFE
@@ -97,6 +98,23 @@ def test_stable_with_transport_delays():
     assert error(run)[run.t >= 3.0].max() < 0.005
     late = run.voltages[run.t >= 3.0, 0] - PARAMS.valve_neutral_voltage
     assert np.abs(late).max() < 2.0  # no limit cycle between the valve's end stops
+
+
+def test_each_plant_runs_the_controller_given_for_it():
+    # One controller per plant (bench_robustness.py --design-delay own, --identified): plant i
+    # of the mixed batch runs exactly as in a batch where every plant has controller i.
+    told = [replace(CONTROLLER, delay=replace(CONTROLLER.delay, command=d)) for d in (0.0, 0.02)]
+    designs = [PARAMS, replace(PARAMS, valve_gain=1.3 * PARAMS.valve_gain)]
+    start = [offset(0.05, 0.0)] * 2
+    mixed = run_rig(PARAMS, told, TOUCH, IMU, start, 1.0, seed=7, command_delay=0.02, designs=designs)
+    for config, design, i in zip(told, designs, range(2), strict=True):
+        alone = run_rig(design, config, TOUCH, IMU, start, 1.0, seed=7, command_delay=0.02, plant_params=[PARAMS] * 2)
+        np.testing.assert_array_equal(mixed.voltages[:, i], alone.voltages[:, i])
+    assert not np.array_equal(mixed.voltages[:, 0], mixed.voltages[:, 1])
+    with pytest.raises(ValueError, match="one controller config or 2"):
+        run_rig(PARAMS, told[:1], TOUCH, IMU, start, 1.0)
+    with pytest.raises(ValueError, match="2 designs"):
+        run_rig(PARAMS, CONTROLLER, TOUCH, IMU, start, 1.0, designs=designs[:1])
 
 
 def test_a_stalled_plant_process_is_ridden_out():

@@ -58,7 +58,7 @@ class RigRun:
 
 def run_rig(
     params: PlantParams,
-    config: ControllerConfig,
+    config: ControllerConfig | Sequence[ControllerConfig],
     touchscreen: TouchscreenConfig,
     imu: ImuConfig,
     x0: np.ndarray,
@@ -75,6 +75,7 @@ def run_rig(
     effects: PlantEffects | None = None,
     observe: Callable[[str, float, object], None] | None = None,
     ball: bool = True,
+    designs: Sequence[PlantParams] | None = None,
 ) -> RigRun:
     """Run N copies of the rig from states ``x0`` (N, 10) for ``duration`` seconds.
 
@@ -82,6 +83,9 @@ def run_rig(
     reference node would; ``disturb(t, plant)`` is called before each control step and
     may change the plant's state (a push, a lifted ball). ``plant_params`` (one per
     plant) makes the simulated plants differ from ``params``, which the controller uses.
+    ``config`` is one controller for every plant or one per plant (a controller told each
+    plant's own delay), all at one period; ``designs`` (one per plant) gives each plant's
+    controller its own design model in place of ``params`` (parameters identified on it).
     ``command_delay`` [s] is the time from a control step to its command acting, and
     ``sensor_delay`` [s] from a sample's instant to the controller having it (transport).
     ``stall`` = (start, length) [s]: the plant's process stops for that long (a starved
@@ -101,7 +105,13 @@ def run_rig(
     screen = TouchscreenModel(touchscreen, params, rng, n, nonlinearity=bow, ball=ball)
     gyro = ImuModel(imu, params, rng, n, gyro_scale=scale)
     command_delay, sensor_delay = (d if isinstance(d, Delay) else Delay(d) for d in (command_delay, sensor_delay))
-    loops = [build_loop(params, config) for _ in range(n)]
+    configs = [config] * n if isinstance(config, ControllerConfig) else list(config)
+    if len(configs) != n or len({c.period for c in configs}) != 1:
+        raise ValueError(f"need one controller config or {n} at one period, got {len(configs)}")
+    designs = [params] * n if designs is None else list(designs)
+    if len(designs) != n:
+        raise ValueError(f"need {n} designs, one per plant, got {len(designs)}")
+    loops = [build_loop(design, c) for design, c in zip(designs, configs, strict=True)]
     neutral = np.full((n, 2), params.valve_neutral_voltage)
     u = neutral.copy()
     commanded_at = np.zeros(n)  # [s] when the command in u arrived
@@ -193,7 +203,7 @@ def run_rig(
             log["t"].append(t)
             for k, v in row.items():
                 log[k].append(np.array(v))
-            next_control += config.period
+            next_control += configs[0].period
     return RigRun(
         t=np.array(log["t"]),
         states=np.array(log["s"]),
