@@ -97,7 +97,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float,
                fallback_delay: float) -> tuple[list[PlantParams], np.ndarray]:
     """Each plant's design and command delay [s], identified from a plate-only experiment on it
     (``duration`` s, from 1 s on), the controller designed on ``design`` holding the plate. A
-    plant whose identification gives no overlay keeps ``design`` and ``fallback_delay``."""
+    plant whose identification gives no overlay keeps ``design`` and ``fallback_delay`` [s]."""
     recorded = excited_runs(plants.params, plants.effects if effects else None,
                             Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
                             ball=False, imu_config=IMU)
@@ -112,7 +112,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float,
         except ValueError as refused:
             designs.append(design)
             delays.append(fallback_delay)
-            print(f"| {i} | - | - / {mean_delays(plants)[i] * 1e3:.1f} | {refused}: designed on the nominal design |")
+            print(f"| {i} | - | - / {mean_delays(plants)[i] * 1e3:.1f} | {refused}: designed as without --identified |")
             continue
         designs.append(overlay.params)
         delays.append(overlay.command_delay.value)
@@ -234,26 +234,26 @@ def main() -> None:
     if args.design_hysteresis is None:
         args.design_hysteresis = BENCH_HYSTERESIS if effects else 0.0
     own = args.design_delay == OWN
+    if own and args.identified:
+        parser.error(f"--identified designs for the identified delays: no --design-delay {OWN}")
     config = bench_config(args.controller, 0.0 if own else args.design_delay, args.design_dead_band,
                           args.design_hysteresis)
-    if own:
-        config = per_plant(config, mean_delays(plants))
     design = design_params(args.design_params)
+    on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
+    designed = f"designed on {on} for {'each plant its own delay' if own else f'{args.design_delay * 1e3:g} ms'}"
     began, cpu = time.perf_counter(), time.process_time()
     designs = None
-    if args.identified:
-        designs, delays = identified(plants, effects, design, args.experiment,
-                                     DESIGN_DELAY if own else args.design_delay)
+    if own:
+        config = per_plant(config, mean_delays(plants))
+    elif args.identified:
+        designs, delays = identified(plants, effects, design, args.experiment, args.design_delay)
         config = per_plant(config, delays)
+        designed = (f"designed on each plant's identified parameters and delay ({args.experiment:g} s plate-only "
+                    f"experiments under a loop designed on {on})")
     m = measure(plants, effects, config, design, designs)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
-    on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
-    if args.identified:
-        on = f"each plant's identified parameters and delay ({args.experiment:g} s plate-only experiments on {on})"
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"designed on {on}{'' if args.identified else ' for '}"
-          f"{'' if args.identified else 'each plant its own delay' if own else f'{args.design_delay * 1e3:g} ms'}, "
-          f"{args.design_dead_band:g} V dead band, "
+          f"{designed}, {args.design_dead_band:g} V dead band, "
           f"{args.design_hysteresis:g} Pa hysteresis: "
           f"{seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
