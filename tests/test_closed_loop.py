@@ -107,7 +107,7 @@ def test_each_plant_runs_the_controller_given_for_it():
     designs = [PARAMS, replace(PARAMS, valve_gain=1.3 * PARAMS.valve_gain)]
     start = [offset(0.05, 0.0)] * 2
     mixed = run_rig(PARAMS, told, TOUCH, IMU, start, 1.0, seed=7, command_delay=0.02, designs=designs)
-    for config, design, i in zip(told, designs, range(2), strict=True):
+    for i, (config, design) in enumerate(zip(told, designs, strict=True)):
         alone = run_rig(design, config, TOUCH, IMU, start, 1.0, seed=7, command_delay=0.02, plant_params=[PARAMS] * 2)
         np.testing.assert_array_equal(mixed.voltages[:, i], alone.voltages[:, i])
     assert not np.array_equal(mixed.voltages[:, 0], mixed.voltages[:, 1])

@@ -107,7 +107,7 @@ def test_a_recording_too_short_or_without_commands_is_refused():
 
 def test_an_axis_whose_loop_gain_is_not_positive_gives_no_overlay():
     # A 0.1 V valve dead band under the 0.1 V excitation gave -33 and -14 rad/s^2/V
-    # (docs/control.md): a design on that would have its gain's sign wrong.
+    # (docs/identification.md, Limits): a design on that would have its gain's sign wrong.
     estimates = {name: {"loop_gain": Estimate(gain, 5.0), "valve_time_constant": Estimate(0.05, 1e-3),
                         "delay": Estimate(0.01, 1e-3), "tilt_gain": Estimate(0.0, 1.0)}
                  for name, gain in (("x", 230.0), ("y", -14.0))}

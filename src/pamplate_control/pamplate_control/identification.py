@@ -404,7 +404,7 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
     for name, gain in zip(AXES, gains, strict=True):
         if not (np.isfinite(gain) and gain > 0):
-            # measured (docs/control.md): a valve dead band as wide as the excitation, or a strong
+            # measured (docs/identification.md, Limits): a valve dead band as wide as the excitation, or a strong
             # muscle spring under a loop designed without it, give such gains
             raise ValueError(
                 f"axis {name}: the identified loop gain {gain:.4g} rad/s^2/V is not positive: the experiment "
