@@ -25,6 +25,9 @@ CONFIG = ROOT / "config"
 _domains = itertools.count()
 _held: list = []  # lock files of the domains handed out, oldest first
 DOMAINS = 101
+#: SCHED_FIFO priority of an emulated board's thread: a real board has a CPU of its own, and a starved
+#: emulator falls silent (CI beside other work: 0.3 s, and the driver reconnected). Below the nodes' 50.
+DEVICE_PRIORITY = 45
 
 #: [wall s per simulated s] the slowest a lock-step graph (simulator ``lockstep``, the
 #: other nodes ``use_sim_time``) may run before a wait counts as hung: measured about

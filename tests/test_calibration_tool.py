@@ -15,7 +15,7 @@ from pamplate_runtime.params_files import node_key
 from pamplate_sim.emulated_arduino import EmulatedArduino, Rig, default_rig
 from pamplate_sim.plant import STATE_SIZE
 from pamplate_sim.sensors import TouchscreenModel
-from ros_processes import CONFIG, executable, isolated_env
+from ros_processes import CONFIG, DEVICE_PRIORITY, executable, isolated_env
 
 GYRO_LSB = 131.0 * 180.0 / 3.141592653589793  # per rad/s
 
@@ -26,7 +26,7 @@ def miscalibrated(tmp_path):
     nominal = default_rig(seed=4)
     touch = replace(nominal.touch.config, x_gain=0.92, y_gain=1.05, x_offset_counts=14.0, y_offset_counts=-9.0)
     rig = Rig(nominal.params, touch, nominal.imu.config, seed=4)
-    with EmulatedArduino(tmp_path / "ttyEMU", rig) as arduino:
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, priority=DEVICE_PRIORITY) as arduino:
         yield arduino, rig
 
 

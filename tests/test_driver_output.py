@@ -20,6 +20,7 @@ from pamplate_driver.commands import NEUTRAL_MV, CommandConfig
 from pamplate_driver.output import MAX_IN_FLIGHT, OutputPath
 from pamplate_driver.protocol import Command
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
+from ros_processes import DEVICE_PRIORITY
 from test_emulated_arduino import driver_parameters, link_config, wait_until
 
 MAX_AGE = 0.1  # [s] commands.max_age
@@ -122,7 +123,8 @@ def board(tmp_path, request):
 def connected_board(tmp_path, read_per_cycle=None, clock=time.monotonic_ns):
     rig = default_rig(seed=2)
     rig.place_ball(0.0, 0.0, hold=True)
-    with EmulatedArduino(tmp_path / "ttyEMU", rig, read_per_cycle=read_per_cycle) as emulated:
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, read_per_cycle=read_per_cycle,
+                         priority=DEVICE_PRIORITY) as emulated:
         bridge = make_bridge(emulated, clock)
         bridge.start()
         try:

@@ -12,7 +12,7 @@ from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_processes import isolated_env, next_domain, start, stop, wait_for
+from ros_processes import DEVICE_PRIORITY, isolated_env, next_domain, start, stop, wait_for
 
 from pamplate_msgs.msg import ValveCommand
 
@@ -96,7 +96,7 @@ def rig(tmp_path_factory):
     domain = next_domain()
     emulated = default_rig(seed=11)
     emulated.place_ball(*BALL, hold=True)
-    arduino = EmulatedArduino(tmp / "ttyEMU", emulated).start()
+    arduino = EmulatedArduino(tmp / "ttyEMU", emulated, priority=DEVICE_PRIORITY).start()
     probe = Probe(domain)
     log = tmp / "driver.log"
     driver = start_driver(arduino.link, domain, log)
@@ -225,7 +225,7 @@ def test_reboot_and_a_pulled_cable_reconnect_without_restarting_the_node(rig):
 
 def test_ctrl_c_leaves_the_valves_neutral(tmp_path):
     domain = next_domain()
-    with EmulatedArduino(tmp_path / "ttyEMU", default_rig(seed=2)) as arduino:
+    with EmulatedArduino(tmp_path / "ttyEMU", default_rig(seed=2), priority=DEVICE_PRIORITY) as arduino:
         probe = Probe(domain)
         log = tmp_path / "driver.log"
         # Watchdogs at their longest: neither can act before 0.9 s without commands.

@@ -20,6 +20,7 @@ from pamplate_driver.clock import AHEAD_TOLERANCE_NS, FirmwareClock
 from pamplate_driver.commands import CommandConfig
 from pamplate_driver.protocol import Sensor, Status, encode
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
+from ros_processes import DEVICE_PRIORITY
 from test_emulated_arduino import driver_parameters, link_config, wait_until
 
 STATUS = Status(5000, 0, 100, 100, 5000, 5000, 0, 0, 0, 0, 0, 0)
@@ -68,7 +69,7 @@ def test_a_restart_whose_hello_is_lost_is_detected_and_remapped(tmp_path):
     rig = default_rig(seed=4)
     rig.place_ball(0.02, 0.01, hold=True)
     touch: list = []
-    with EmulatedArduino(tmp_path / "ttyEMU", rig) as board:
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, priority=DEVICE_PRIORITY) as board:
         bridge = make_bridge(board.link, touch)
         bridge.start()
         try:

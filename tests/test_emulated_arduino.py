@@ -13,7 +13,7 @@ from pamplate_driver.commands import CommandConfig
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
 from pamplate_runtime.params_files import node_key
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
-from ros_processes import CONFIG
+from ros_processes import CONFIG, DEVICE_PRIORITY
 
 from pamplate_driver import protocol as p
 
@@ -22,7 +22,7 @@ from pamplate_driver import protocol as p
 def arduino(tmp_path):
     rig = default_rig(seed=5)
     rig.place_ball(0.09, -0.0725, hold=True)  # a quarter of the plate off centre, held there
-    with EmulatedArduino(tmp_path / "ttyEMU", rig) as board:
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, priority=DEVICE_PRIORITY) as board:
         yield board
 
 
@@ -179,7 +179,8 @@ def test_serial_link_reopens_a_silent_port_and_counts_a_reboot(arduino):
 
 
 def test_serial_link_asks_a_board_that_did_not_reset_for_hello(tmp_path):
-    with EmulatedArduino(tmp_path / "ttyEMU", default_rig(seed=1), reset_on_open=False) as board:
+    with EmulatedArduino(tmp_path / "ttyEMU", default_rig(seed=1), reset_on_open=False,
+                         priority=DEVICE_PRIORITY) as board:
         link, frames = run_link(link_config(board.link))
         try:
             time.sleep(0.2)
@@ -194,7 +195,8 @@ def test_bridge_stamps_run_on_across_the_micros_wraparound(tmp_path):
     rig = default_rig(seed=3)
     rig.place_ball(-0.1, 0.05, hold=True)
     touch, imu = [], []
-    with EmulatedArduino(tmp_path / "ttyEMU", rig, micros_start=2**32 - 300_000) as board:  # wraps after 0.3 s
+    with EmulatedArduino(tmp_path / "ttyEMU", rig, micros_start=2**32 - 300_000,  # wraps after 0.3 s
+                         priority=DEVICE_PRIORITY) as board:
         bridge = Bridge(link_config(board.link), CommandConfig(0.05, 0.1, 0.1),
                         TouchscreenCalibration.from_mapping(driver_parameters()["touchscreen"]),
                         ImuCalibration.from_mapping(driver_parameters()["imu"]), (0.0, 10.0), time.monotonic_ns,

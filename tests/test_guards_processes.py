@@ -7,7 +7,7 @@ import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
 from pamplate_sim.emulated_arduino import EmulatedArduino, default_rig
-from ros_processes import call_service, isolated_env, start, stop, wait_for
+from ros_processes import DEVICE_PRIORITY, call_service, isolated_env, start, stop, wait_for
 from sensor_msgs.msg import Imu
 from test_driver_pty import Probe as DriverProbe
 from test_driver_pty import start_driver
@@ -37,7 +37,7 @@ def test_the_driver_refuses_negative_zero_and_future_stamps_and_keeps_running(tm
     """12: one ValveCommand with a negative header.stamp.sec made the driver exit 1 (Time.from_msg)."""
     emulated = default_rig(seed=3)
     emulated.place_ball(0.0, 0.0, hold=True)
-    arduino = EmulatedArduino(tmp_path / "ttyEMU", emulated).start()
+    arduino = EmulatedArduino(tmp_path / "ttyEMU", emulated, priority=DEVICE_PRIORITY).start()
     probe = DriverProbe(ros_domain)
     log = tmp_path / "driver.log"
     driver = start_driver(arduino.link, ros_domain, log)

@@ -106,10 +106,12 @@ class Rig:
 class EmulatedArduino:
     def __init__(self, link: str | Path, rig: Rig, boot_delay: float = 0.05, micros_start: int = 0,
                  default_touch_threshold: int = 100, reset_on_open: bool = True,
-                 read_per_cycle: int | None = None) -> None:
+                 read_per_cycle: int | None = None, priority: int = 0) -> None:
         """``reset_on_open=False`` is a board whose auto-reset is disabled: already running, no HELLO
         when the port opens (the driver has to ask for one). ``read_per_cycle``: read at most this
-        many bytes per sensor cycle (a slow receive path), None: all there is."""
+        many bytes per sensor cycle (a slow receive path), None: all there is. ``priority`` > 0:
+        the emulator's thread runs SCHED_FIFO at it, as a board has a CPU of its own (a starved
+        emulator falls silent, and the driver rightly reconnects); 0: normal scheduling."""
         self.link = Path(link)
         self.reset_on_open = reset_on_open
         self.rig = rig
@@ -118,6 +120,7 @@ class EmulatedArduino:
         self.default_touch_threshold = default_touch_threshold
         self.received: list[ReceivedCommand] = []
         self.read_per_cycle = read_per_cycle
+        self.priority = priority
         self._read_budget = read_per_cycle
         self._reads = 0
         self._deaf_until = 0.0
@@ -139,6 +142,8 @@ class EmulatedArduino:
 
     def start(self) -> EmulatedArduino:
         self._thread.start()
+        if self.priority:  # the emulator's thread only; PermissionError without the right to it
+            os.sched_setscheduler(self._thread.native_id, os.SCHED_FIFO, os.sched_param(self.priority))
         return self
 
     def stop(self) -> None:
