@@ -101,7 +101,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float,
     recorded = excited_runs(plants.params, plants.effects if effects else None,
                             Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
                             ball=False, imu_config=IMU)
-    designs, delays = [], []
+    designs, delays, true_delays = [], [], mean_delays(plants)
     print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | warning |")
     print("| --- | --- | --- | --- |")
     for i, r in enumerate(recorded):
@@ -112,12 +112,12 @@ def identified(plants, effects: bool, design: PlantParams, duration: float,
         except ValueError as refused:
             designs.append(design)
             delays.append(fallback_delay)
-            print(f"| {i} | - | - / {mean_delays(plants)[i] * 1e3:.1f} | {refused}: designed as without --identified |")
+            print(f"| {i} | - | - / {true_delays[i] * 1e3:.1f} | {refused}: designed as without --identified |")
             continue
         designs.append(overlay.params)
         delays.append(overlay.command_delay.value)
         ratio = loop_gains(overlay.params) * overlay.gain_mismatch / loop_gains(plants.params[i])
-        print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {mean_delays(plants)[i] * 1e3:.1f} | "
+        print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
               f"{'; '.join(warnings)} |", flush=True)
     return designs, np.array(delays)
 
