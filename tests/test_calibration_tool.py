@@ -10,7 +10,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import yaml
+from pamplate_driver.calibrate import Session
 from pamplate_driver.calibration import ImuCalibration, TouchscreenCalibration, fit_residual
+from pamplate_driver.link import LinkConfig
+from pamplate_driver.protocol import FLAG_TOUCHING, Sensor
 from pamplate_runtime.params_files import node_key
 from pamplate_sim.emulated_arduino import EmulatedArduino, Rig, default_rig
 from pamplate_sim.plant import STATE_SIZE
@@ -93,6 +96,28 @@ def test_calibrate_fits_the_screen_and_the_gyro_bias_and_writes_the_yaml(tmp_pat
     imu = ImuCalibration.from_mapping(after["imu"])
     expected = [b * GYRO_LSB for b in rig.imu.config.gyro_bias]
     assert imu.gyro_bias == pytest.approx(expected, abs=1.5)
+
+
+def test_a_reading_sampled_before_the_answer_is_left_out_however_late_it_arrives():
+    """The user answers at host time 1 s. A frame sampled 1 ms earlier, with the ball still
+    elsewhere, arrives 30 ms late; it must not count among the readings on the mark."""
+    serial = yaml.safe_load((CONFIG / "driver.yaml").read_text())[node_key("driver")]["ros__parameters"]["serial"]
+    session = Session(LinkConfig.from_mapping(serial))  # never started: frames are fed by hand
+    board_start_ns = 200_000_000  # host time at the board's micros() = 0
+
+    def arrive(sampled_ns: int, latency_ns: int, x_raw: int) -> None:
+        us = (sampled_ns - board_start_ns) // 1000
+        frame = Sensor(us, us + 1000, us + 1000, x_raw, 500, 300, FLAG_TOUCHING, 0, 0, 0, 0, 0, 16384, 0)
+        session._on_frame(0, frame, sampled_ns + 1_000_000 + latency_ns)
+
+    for sampled_ns in range(board_start_ns, 995_000_000, 5_000_000):
+        arrive(sampled_ns, 200_000, x_raw=525)  # the ball at the centre
+    answered_ns = 1_000_000_000
+    arrive(answered_ns - 1_000_000, 30_000_000, x_raw=525)  # on its way at the answer
+    for sampled_ns in range(answered_ns + 4_000_000, answered_ns + 30_000_000, 5_000_000):
+        arrive(sampled_ns, 200_000, x_raw=107)  # on the mark
+    frames = session.collect(5, timeout=0.5, sampled_after_ns=answered_ns)
+    assert [f.x_raw for f in frames] == [107] * 5
 
 
 def test_calibrate_fails_clearly_without_a_board(tmp_path):

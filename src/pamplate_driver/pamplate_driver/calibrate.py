@@ -29,6 +29,7 @@ from pamplate_driver.calibration import (
     fit_residual,
     gyro_bias,
 )
+from pamplate_driver.clock import FirmwareClock
 from pamplate_driver.link import LinkConfig, LinkState, SerialLink
 from pamplate_driver.protocol import Sensor
 
@@ -37,6 +38,10 @@ TOUCH_SPREAD_LIMIT = 8.0
 #: Largest gyro standard deviation of a plate held still [LSB] (15 LSB = 0.11 deg/s).
 GYRO_SPREAD_LIMIT = 15.0
 ATTEMPTS = 3
+#: Readings are taken from this long after the user pressed Enter [ns]: a frame sampled
+#: before the answer (the ball on its way) must not count, and the firmware clock's mapping
+#: to host time is good to well under it.
+SETTLE_NS = 50_000_000
 
 
 class CalibrationFailed(RuntimeError):
@@ -44,15 +49,19 @@ class CalibrationFailed(RuntimeError):
 
 
 class Session:
-    """The link to the board and the stream of sensor frames."""
+    """The link to the board and the stream of sensor frames, each with its X sample's host time."""
 
     def __init__(self, link: LinkConfig) -> None:
-        self.frames: queue.Queue[Sensor] = queue.Queue()
+        self.frames: queue.Queue[tuple[int, Sensor]] = queue.Queue()
+        self.clock = FirmwareClock()
         self.link = SerialLink(link, self._on_frame, time.monotonic_ns, lambda text: print(text, flush=True))
 
-    def _on_frame(self, _sequence: int, frame, _received_ns: int) -> None:
+    def _on_frame(self, _sequence: int, frame, received_ns: int) -> None:
         if isinstance(frame, Sensor):
-            self.frames.put(frame)
+            if self.clock.discontinuity(frame.imu_time_us, received_ns):
+                self.clock.reset()  # the board restarted: its micros() begin again
+            self.clock.observe(frame.imu_time_us, received_ns)
+            self.frames.put((self.clock.to_host_ns(frame.x_time_us), frame))
 
     def connect(self, timeout: float) -> None:
         self.link.start()
@@ -64,32 +73,38 @@ class Session:
             time.sleep(0.05)
         print(f"connected to {self.link.hello.firmware} on {self.link.config.port}", flush=True)
 
-    def collect(self, count: int, timeout: float) -> list[Sensor]:
-        """The next ``count`` sensor frames (fewer if ``timeout`` passes)."""
-        while not self.frames.empty():
-            self.frames.get_nowait()
+    def collect(self, count: int, timeout: float, sampled_after_ns: int) -> list[Sensor]:
+        """The next ``count`` sensor frames sampled after host time ``sampled_after_ns`` (fewer if
+        ``timeout`` passes). A frame that was on its way at that time is left out, however late
+        it arrives: it shows the ball before the user answered."""
         frames, deadline = [], time.monotonic() + timeout
         while len(frames) < count and time.monotonic() < deadline:
             try:
-                frames.append(self.frames.get(timeout=0.1))
+                sampled_ns, frame = self.frames.get(timeout=0.1)
             except queue.Empty:
                 continue
+            if sampled_ns > sampled_after_ns:
+                frames.append(frame)
         return frames
 
     def close(self) -> None:
         self.link.close()
 
 
-def ask(text: str) -> None:
+def ask(text: str) -> int:
+    """Host time [ns] just after the user answered, plus SETTLE_NS."""
     print(f"{text}, then press Enter", flush=True)
     if not sys.stdin.readline():
         raise CalibrationFailed("stdin closed: calibration aborted")
+    return time.monotonic_ns() + SETTLE_NS
 
 
 def measure_mark(session: Session, name: str, x: float, y: float, samples: int) -> tuple[float, float]:
     for _ in range(ATTEMPTS):
-        ask(f"Put the ball on the mark near corner {name}, at x={x:+.3f} m, y={y:+.3f} m, and leave it still")
-        frames = [f for f in session.collect(samples, timeout=samples * 0.005 * 3) if f.touching]
+        answered = ask(f"Put the ball on the mark near corner {name}, at x={x:+.3f} m, y={y:+.3f} m, "
+                       "and leave it still")
+        frames = [f for f in session.collect(samples, samples * 0.005 * 3 + SETTLE_NS / 1e9, answered)
+                  if f.touching]
         if len(frames) < samples // 2:
             print(f"  only {len(frames)} of {samples} readings saw the ball: is it on the screen?", flush=True)
             continue
@@ -106,8 +121,9 @@ def measure_mark(session: Session, name: str, x: float, y: float, samples: int) 
 
 def measure_gyro_bias(session: Session, seconds: float) -> tuple[float, float, float]:
     for _ in range(ATTEMPTS):
-        ask(f"Hold the plate still for {seconds:g} s (take the ball off if you like)")
-        frames = [f for f in session.collect(round(seconds / 0.005), timeout=seconds * 3) if f.imu_valid]
+        answered = ask(f"Hold the plate still for {seconds:g} s (take the ball off if you like)")
+        frames = [f for f in session.collect(round(seconds / 0.005), seconds * 3 + SETTLE_NS / 1e9, answered)
+                  if f.imu_valid]
         if len(frames) < 10:
             print(f"  only {len(frames)} IMU readings arrived", flush=True)
             continue
