@@ -17,7 +17,7 @@ import numpy as np
 import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
-from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
+from pamplate_sim.lockstep import FIRST_ANSWER_LOST, NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile
@@ -44,18 +44,29 @@ def test_the_answer_is_a_command_stamped_at_or_after_the_boundary():
 def test_before_the_first_answer_time_does_not_start_then_a_missing_one_is_a_stall():
     lock = LockStep(PERIOD, timeout=1.0)
     lock.next_boundary(wall=0.0)
-    assert lock.check(0.99) is None
-    assert lock.check(1.0) == NO_CONTROLLER and lock.waiting and lock.stalls == 0
-    assert lock.check(1.5) is None  # a fresh timeout
+    assert lock.check(0.99, controller_on_graph=False) is None
+    assert lock.check(1.0, controller_on_graph=False) == NO_CONTROLLER and lock.waiting and lock.stalls == 0
+    assert lock.check(1.5, controller_on_graph=False) is None  # a fresh timeout
     assert lock.answer(PERIOD)
     lock.next_boundary(wall=3.0)
-    assert lock.check(3.5) is None
+    assert lock.check(3.5, controller_on_graph=True) is None
     lock.restart_wait(3.5)  # resumed after a pause
-    assert lock.check(4.2) is None
-    assert lock.check(4.5) == STALL and not lock.waiting and lock.stalls == 1
-    assert lock.check(10.0) is None  # nothing to wait for
+    assert lock.check(4.2, controller_on_graph=True) is None
+    assert lock.check(4.5, controller_on_graph=True) == STALL and not lock.waiting and lock.stalls == 1
+    assert lock.check(10.0, controller_on_graph=True) is None  # nothing to wait for
     with pytest.raises(ValueError):
         LockStep(0.0, 1.0)
+
+
+def test_a_controller_on_the_graph_whose_first_answer_is_lost_gets_the_next_period():
+    """Its timer, on /clock, fires once per instant: a lost answer is never sent again."""
+    lock = LockStep(PERIOD, timeout=1.0)
+    lock.next_boundary(wall=0.0)
+    assert lock.check(0.99, controller_on_graph=True) is None
+    assert lock.check(1.0, controller_on_graph=True) == FIRST_ANSWER_LOST and not lock.waiting
+    assert lock.first_answers_lost == 1 and lock.stalls == 0
+    assert lock.next_boundary(wall=1.0) == pytest.approx(2 * PERIOD)
+    assert lock.answer(2 * PERIOD) and lock.answers == 1
 
 
 def test_a_boundary_at_which_a_reference_is_due_waits_for_it_too():
@@ -75,8 +86,9 @@ def test_a_boundary_at_which_a_reference_is_due_waits_for_it_too():
     for k in (5, 6):
         lock.next_boundary(10.0)
         lock.answer(k * PERIOD)
-    assert lock.waiting and lock.check(10.09) is None
-    assert lock.check(10.2) == REFERENCE_LATE and not lock.waiting  # a skipped set-point is not waited for
+    assert lock.waiting and lock.check(10.09, controller_on_graph=True) is None
+    assert lock.check(10.2, controller_on_graph=True) == REFERENCE_LATE  # a skipped set-point is not waited for
+    assert not lock.waiting
     assert lock.references_late == 1 and lock.stalls == 0
 
 
@@ -181,6 +193,24 @@ def test_a_controller_that_stops_answering_is_a_logged_stall(ros_node, tmp_path)
     text = log.read_text()
     assert "lock-step stall 1 at t = 0.050 s: no valve command stamped t = 0.050 s within 0.5 s (wall)" in text
     assert "use_sim_time" in text
+
+
+def test_a_first_answer_lost_on_the_way_does_not_hold_the_start_forever(ros_node, tmp_path):
+    """The controller is on the graph and saw t = 5 ms, but its answer never arrived (as when
+    it was sent before the simulator had discovered the controller's publisher)."""
+    controller = Controller(ros_node)
+    process, log = _simulator(ros_node, tmp_path, timeout=0.5)
+    try:
+        assert wait_for(lambda: controller.clock, 60, spin=ros_node.spin_for), log.read_text()
+        assert controller.now == pytest.approx(PERIOD)  # not answered: the answer was lost
+        assert wait_for(lambda: controller.now > PERIOD, 30, spin=ros_node.spin_for), log.read_text()
+        assert controller.now == pytest.approx(2 * PERIOD)
+        controller.answer_until(0.05)
+    finally:
+        assert stop(process) == 0, log.read_text()
+    text = log.read_text()
+    assert "no command stamped t = 0.005 s came within 0.5 s (wall)" in text
+    assert "Going on one period (1 so far)" in text and "stall" not in text
 
 
 class TrueState:

@@ -9,7 +9,11 @@ controller that does not answer within ``timeout`` wall seconds is a stall: the
 simulator goes on without it (the held command runs out, the valves go neutral) and
 counts it, so that a dead controller is said, never waited for forever. Before the
 controller's first answer, though, the wait goes on: simulated time does not start
-without a controller (DDS discovery on a busy machine took 8-12 s).
+without a controller (DDS discovery on a busy machine took 8-12 s). Unless a controller
+is on the graph already: then its answer was lost (published before this simulator's
+subscription had matched its publisher: a volatile message is not kept for a reader that
+joins later), and its timer, on ``/clock``, fires only when simulated time moves on. So
+the simulator moves on one period, counted, as often as that happens.
 
 The reference node is on ``/clock`` too, and publishes every few periods: once its
 set-points have shown its period, a boundary at which one is due also waits for it,
@@ -28,6 +32,7 @@ from dataclasses import dataclass, field
 STAMP_TOLERANCE = 1e-6
 #: What :meth:`LockStep.check` found.
 STALL, NO_CONTROLLER, REFERENCE_LATE = "stall", "no controller", "reference late"
+FIRST_ANSWER_LOST = "first answer lost"
 
 
 @dataclass
@@ -82,6 +87,7 @@ class LockStep:
     answers: int = 0  # boundaries answered
     answered: bool = False  # the controller has answered the boundary waited at
     references_late: int = 0  # waits for a set-point that ran out
+    first_answers_lost: int = 0  # waits before the first answer that ran out with a controller there
     reference: PeriodicStream = field(default_factory=PeriodicStream)
 
     def __post_init__(self) -> None:
@@ -130,10 +136,11 @@ class LockStep:
         self.waiting_since = None
         return True
 
-    def check(self, wall: float) -> str | None:
+    def check(self, wall: float, controller_on_graph: bool) -> str | None:
         """What the wait has come to at ``wall``: None (go on waiting), :data:`STALL` or
         :data:`REFERENCE_LATE` (given up, counted: the caller goes on) or, before the first
-        answer, :data:`NO_CONTROLLER` (the wait starts again)."""
+        answer, :data:`FIRST_ANSWER_LOST` if ``controller_on_graph`` (given up, counted) else
+        :data:`NO_CONTROLLER` (the wait starts again)."""
         if not self.waiting:
             return None
         if self.answered and wall - self.waiting_since >= self.reference_wait:
@@ -142,9 +149,13 @@ class LockStep:
             return REFERENCE_LATE
         if wall - self.waiting_since < self.timeout:
             return None
-        if self.answers == 0:
+        if self.answers == 0 and not controller_on_graph:
             self.waiting_since = wall
             return NO_CONTROLLER
+        if self.answers == 0:
+            self.waiting_since = None
+            self.first_answers_lost += 1
+            return FIRST_ANSWER_LOST
         self.waiting_since = None
         self.stalls += 1
         return STALL

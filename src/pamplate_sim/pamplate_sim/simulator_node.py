@@ -33,7 +33,7 @@ from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
 from pamplate_sim.effects import PlantEffects
-from pamplate_sim.lockstep import NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
+from pamplate_sim.lockstep import FIRST_ANSWER_LOST, NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
 from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
 from pamplate_sim.plant import STATE_NAMES, PlantParams
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -86,7 +86,7 @@ class SimulatorNode(Node):
             if self.config.publishes_clock
             else None
         )
-        self.create_subscription(
+        self._command_sub = self.create_subscription(
             topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name, self._on_command, topics.VALVE_COMMAND.qos
         )
         self.create_service(topics.SIM_PUSH[1], topics.SIM_PUSH[0], self._on_push)
@@ -177,11 +177,18 @@ class SimulatorNode(Node):
         if self._paused_since is not None:
             return
         lock, wall = self.lockstep, time.monotonic()
-        found = lock.check(wall)
+        before_first = lock.answers == 0  # the graph query only then
+        found = lock.check(wall, before_first and self.count_publishers(self._command_sub.topic_name) > 0)
         if found == NO_CONTROLLER:
             self.get_logger().info(
                 f"lock-step: no controller yet (no valve command stamped t = {lock.time:.3f} s): "
                 "simulated time goes on with its first command"
+            )
+        elif found == FIRST_ANSWER_LOST:
+            self.get_logger().info(
+                f"lock-step: a valve command publisher is on the graph, but no command stamped t = "
+                f"{lock.time:.3f} s came within {lock.timeout:g} s (wall): sent before this simulator "
+                f"had discovered it? Going on one period ({lock.first_answers_lost} so far)"
             )
         elif found == STALL:
             self.get_logger().warning(
@@ -308,6 +315,7 @@ class SimulatorNode(Node):
         if self.lockstep is not None:
             values["lockstep_stalls"] = str(self.lockstep.stalls)
             values["lockstep_references_late"] = str(self.lockstep.references_late)
+            values["lockstep_first_answers_lost"] = str(self.lockstep.first_answers_lost)
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         plant = DiagnosticStatus(name=f"{self.get_name()}: {PLANT_STATUS}", hardware_id="simulator",
                                  level=DiagnosticStatus.OK, message=self._plant_name, values=self._plant_values)
