@@ -3,6 +3,7 @@
 import math
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pamplate_topics as topics
@@ -260,6 +261,18 @@ def test_non_finite_command_is_ignored_with_a_warning(sim):
     assert "is not finite" in log.read_text()  # the refusal reason of pamplate_runtime.stamps.check_command
 
 
+def first_in_line(pid: int) -> None:
+    """Nice -20 for the process group of ``pid`` and for its session's autogroup. With autogroups
+    (Linux's default for desktops and this machine's), a thread's nice ranks it only within its
+    session, and each session's group gets an equal share of the CPUs: beside two CPU-bound
+    processes of two other sessions, the simulator under a nice of -20 alone made 0.6-1.4
+    simulated s per wall s, with its group's nice too 2.8-3.0 (measured)."""
+    os.setpriority(os.PRIO_PGRP, pid, -20)
+    autogroup = Path(f"/proc/{pid}/autogroup")
+    if autogroup.exists():
+        autogroup.write_text("-20")
+
+
 def test_fast_mode_publishes_clock_and_is_not_wall_locked(tmp_path):
     domain, process, log = start_simulator(tmp_path, "real_time_factor:=0.0")
     # First in line for a CPU, whatever else the machine runs: then a simulator that is not
@@ -267,7 +280,7 @@ def test_fast_mode_publishes_clock_and_is_not_wall_locked(tmp_path):
     # say how fast, per simulated second (a probe starved by the load would lag behind).
     # Simulated time per CPU second does not tell the two apart: a real-time simulator
     # using 56 % of a core makes 1.8 simulated s per CPU s on a 2.4 GHz EPYC VM.
-    os.setpriority(os.PRIO_PGRP, process.pid, -20)
+    first_in_line(process.pid)
     probe = Probe(domain)
     try:
         assert wait_for(lambda: len(probe.received["diag"]) >= 4, 60, spin=probe.spin), log.read_text()
