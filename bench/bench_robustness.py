@@ -11,6 +11,8 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
     python bench/bench_robustness.py --design-delay own   # each plant's controller told its delay
     python bench/bench_robustness.py --identified         # each plant's controller designed on what
                                                           # a plate-only experiment on it identified
+    python bench/bench_robustness.py --identified --identify-valve   # and its valve dead band and
+                                                          # muscle hysteresis identified and compensated
 
 Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
 +-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
@@ -27,7 +29,9 @@ muscles' hysteresis it compensates. ``--identified`` runs the plate-only identif
 experiment of config/experiments.yaml (no ball, PRBS under the plate-angle loop, the same
 effects and delays) on every plant first, and designs each plant's controller on the
 valve gain, valve lag, muscle stiffness and command delay identified on it
-(pamplate_control.identification, as the ``identify`` tool would from its bags). Targets
+(pamplate_control.identification, as the ``identify`` tool would from its bags); with
+``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
+--dead-band --hysteresis``: its controller compensates those, not the fixed ones). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -51,7 +55,15 @@ from identification_runs import excited_runs  # noqa: E402
 from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
 from pamplate_control.control_loop import LoopDelays  # noqa: E402
-from pamplate_control.identification import combine, identify, loop_gains, plant_overlay  # noqa: E402
+from pamplate_control.identification import (  # noqa: E402
+    LINEAR,
+    ValveModel,
+    combine,
+    compensated,
+    identify,
+    loop_gains,
+    plant_overlay,
+)
 from pamplate_control.trajectories import Circle  # noqa: E402
 from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
 from pamplate_sim.randomize import REALISTIC, sample_plants  # noqa: E402
@@ -93,33 +105,41 @@ def per_plant(config, delays: np.ndarray) -> list:
     return [replace(config, delay=LoopDelays(float(d), 0.0)) for d in delays]
 
 
-def identified(plants, effects: bool, design: PlantParams, duration: float,
-               fallback_delay: float) -> tuple[list[PlantParams], np.ndarray]:
-    """Each plant's design and command delay [s], identified from a plate-only experiment on it
+def identified(plants, effects: bool, design: PlantParams, duration: float, fallback_delay: float,
+               valve_model: ValveModel = LINEAR) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
+    """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
+    ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
     (``duration`` s, from 1 s on), the controller designed on ``design`` holding the plate. A
     plant whose identification gives no overlay keeps ``design`` and ``fallback_delay`` [s]."""
     recorded = excited_runs(plants.params, plants.effects if effects else None,
                             Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
                             ball=False, imu_config=IMU)
-    designs, delays, true_delays = [], [], mean_delays(plants)
-    print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | warning |")
-    print("| --- | --- | --- | --- |")
+    designs, delays, valves, true_delays = [], [], [], mean_delays(plants)
+    print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | "
+          "valve.* identified (true x, y) | warning |")
+    print("| --- | --- | --- | --- | --- |")
     for i, r in enumerate(recorded):
-        axes = identify(r.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+        axes = identify(r.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
         warnings = [w for axis in axes.values() for w in axis.warnings]
         try:
             overlay = plant_overlay(combine([axes]), PARAMS)
         except ValueError as refused:
             designs.append(design)
             delays.append(fallback_delay)
-            print(f"| {i} | - | - / {true_delays[i] * 1e3:.1f} | {refused}: designed as without --identified |")
+            valves.append({})
+            print(f"| {i} | - | - / {true_delays[i] * 1e3:.1f} | - | {refused}: designed as without --identified |")
             continue
         designs.append(overlay.params)
         delays.append(overlay.command_delay.value)
+        valves.append(overlay.valve)
         ratio = loop_gains(overlay.params) * overlay.gain_mismatch / loop_gains(plants.params[i])
+        truth = (f"dead band {plants.effects.dead_band[0, i]:.3f}, {plants.effects.dead_band[1, i]:.3f} V, "
+                 f"hysteresis {plants.effects.hysteresis[0, i]:.0f}, {plants.effects.hysteresis[1, i]:.0f} Pa"
+                 if effects else "none")
+        found = ", ".join(f"{name} {e.value:.4g}" for name, e in overlay.valve.items())
         print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
-              f"{'; '.join(warnings)} |", flush=True)
-    return designs, np.array(delays)
+              f"{found or '-'} ({truth}) | {'; '.join(warnings)} |", flush=True)
+    return designs, np.array(delays), valves
 
 
 def design_delay(text: str) -> float | str:
@@ -218,6 +238,9 @@ def main() -> None:
     parser.add_argument("--no-effects", action="store_true", help="randomise the parameters and delays only")
     parser.add_argument("--identified", action="store_true",
                         help="design each plant's controller on what a plate-only experiment on it identified")
+    parser.add_argument("--identify-valve", action="store_true",
+                        help="with --identified: fit the valves' dead band and the muscles' hysteresis too, and "
+                        "compensate what was identified (in place of --design-dead-band, --design-hysteresis)")
     parser.add_argument("--experiment", type=float, default=12.0, help="[s] of each identification experiment")
     parser.add_argument("--design-dead-band", type=float,
                         help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
@@ -246,10 +269,13 @@ def main() -> None:
     if own:
         config = per_plant(config, mean_delays(plants))
     elif args.identified:
-        designs, delays = identified(plants, effects, design, args.experiment, args.design_delay)
-        config = per_plant(config, delays)
+        valve_model = ValveModel(dead_band=True, hysteresis=True) if args.identify_valve else LINEAR
+        designs, delays, valves = identified(plants, effects, design, args.experiment, args.design_delay, valve_model)
+        config = [replace(c, valve=compensated(c.valve, v)) for c, v in zip(per_plant(config, delays), valves,
+                                                                             strict=True)]
         designed = (f"designed on each plant's identified parameters and delay ({args.experiment:g} s plate-only "
-                    f"experiments under a loop designed on {on})")
+                    f"experiments under a loop designed on {on})"
+                    + ("; valve dead band and hysteresis as identified" if args.identify_valve else ""))
     m = measure(plants, effects, config, design, designs)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "

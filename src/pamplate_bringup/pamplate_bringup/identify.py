@@ -9,7 +9,10 @@ the estimates of several bags are combined by their variances, and DIR gets:
   identified valve gain and time constant on top of ``--plant``; every estimate and its
   standard deviation as comments. Pass it after config/plant.yaml:
   ``--ros-args --params-file config/plant.yaml --params-file DIR/plant.yaml``.
-* ``controller.yaml``: ``/**/controller`` with the identified ``delay.command``.
+* ``controller.yaml``: ``/**/controller`` with the identified ``delay.command`` and, with
+  ``--dead-band`` / ``--hysteresis`` (the plate fit then models the valve's dead band / the
+  muscles' Bouc-Wen hysteresis; several times slower), the ``valve.*`` compensation of what
+  was identified.
 * ``identified.yaml``: every estimate per axis, with its standard deviation and unit.
 * ``identification.md`` and the fit figures (``fit-<bag>-<axis>.png``): measured against
   predicted, and the residuals.
@@ -25,11 +28,13 @@ import numpy as np
 import yaml
 from pamplate_control.identification import (
     AXES,
+    LINEAR,
     UNITS,
     AxisIdentification,
     Estimate,
     Overlay,
     Recording,
+    ValveModel,
     combine,
     identify,
     plant_overlay,
@@ -96,9 +101,16 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
 
 def controller_text(overlay: Overlay) -> str:
     delay = max(0.0, overlay.command_delay.value)
-    body = {"/**/controller": {"ros__parameters": {"delay": {"command": round(delay, 5)}}}}
-    return (f"# Identified command delay {overlay.command_delay.value * 1e3:.2f} +- "
-            f"{overlay.command_delay.std * 1e3:.2f} ms (docs/identification.md)\n" + yaml.safe_dump(body))
+    parameters = {"delay": {"command": round(delay, 5)}}
+    lines = [f"# Identified command delay {overlay.command_delay.value * 1e3:.2f} +- "
+             f"{overlay.command_delay.std * 1e3:.2f} ms (docs/identification.md)"]
+    if overlay.valve:
+        parameters["valve"] = {name: round(float(e.value), 6) for name, e in overlay.valve.items()}
+        lines += [f"# valve.{_comment(name, e)}" for name, e in overlay.valve.items()]
+        lines.append("# (one value for both axes: the larger dead band, the axes' mean hysteresis; "
+                     "docs/identification.md)")
+    body = {"/**/controller": {"ros__parameters": parameters}}
+    return "\n".join(lines) + "\n" + yaml.safe_dump(body)
 
 
 def _figure(result: AxisIdentification, path: Path) -> None:
@@ -136,7 +148,7 @@ class Written:
 
 
 def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff: float,
-                         window: float = 1.0) -> Written:
+                         window: float = 1.0, valve_model: ValveModel = LINEAR) -> Written:
     from pamplate_bringup.bag_reader import read_bag
 
     out.mkdir(parents=True, exist_ok=True)
@@ -144,7 +156,7 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
     for i, bag in enumerate(bags):
         data, _ = read_bag(bag)
         result = identify(recording(data), neutral=base.valve_neutral_voltage, gravity=base.gravity,
-                          gyro_cutoff=cutoff, window=window)
+                          gyro_cutoff=cutoff, window=window, valve_model=valve_model)
         results.append(result)
         for axis, r in result.items():
             figure = out / f"fit-{i}-{axis}.png"
@@ -174,7 +186,9 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
         f"Overlay (`{written.plant.name}`): valve_gain {overlay.valve_gain.value:.5g} Pa/V "
         f"(base {base_fields['valve_gain']:.5g}), valve_time_constant {overlay.valve_time_constant.value:.4g} s "
         f"(base {base_fields['valve_time_constant']:.4g}); `{written.controller.name}`: delay.command "
-        f"{max(0.0, overlay.command_delay.value) * 1e3:.2f} ms.", "",
+        f"{max(0.0, overlay.command_delay.value) * 1e3:.2f} ms"
+        + "".join(f", valve.{name} {e.value:.4g} {'V' if name == 'dead_band' else 'Pa'}"
+                  for name, e in overlay.valve.items()) + ".", "",
         "## Fits (measured against predicted; residuals)", "",
         "| bag | axis | plate residual RMS | ball residual RMS | figure |", "| --- | --- | --- | --- | --- |",
         *rows, ""])
@@ -191,12 +205,16 @@ def main(argv=None) -> int:
     p.add_argument("--gyro-cutoff", type=float,
                    help="[Hz] the IMU's low-pass (default: imu.lowpass_cutoff of the installed simulator.yaml)")
     p.add_argument("--window", type=float, default=1.0, help="[s] fit window (each with its own initial state)")
+    p.add_argument("--dead-band", action="store_true", help="fit the valve's dead band too (controller.yaml valve.*)")
+    p.add_argument("--hysteresis", action="store_true",
+                   help="fit the muscles' hysteresis too (Bouc-Wen; controller.yaml valve.*)")
     args = p.parse_args(argv)
     base = load_plant_params(args.plant or installed_config("plant.yaml"))
     cutoff = args.gyro_cutoff if args.gyro_cutoff is not None else gyro_cutoff(installed_config("simulator.yaml"))
     out = args.out or args.bag[0].resolve().parent.parent / "identified"
     try:
-        written = write_identification(args.bag, out, base, cutoff, args.window)
+        written = write_identification(args.bag, out, base, cutoff, args.window,
+                                       ValveModel(dead_band=args.dead_band, hysteresis=args.hysteresis))
     except ValueError as error:
         print(f"identify: {error}")
         return 1

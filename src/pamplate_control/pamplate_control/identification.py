@@ -19,7 +19,10 @@ docs/model.md with the ball's weight kept as a measured input:
   already through the IMU's low-pass). For given (tau_v, d) that is linear in the rest, so
   ``scipy.optimize.least_squares`` searches (tau_v, d) only (variable projection), with
   the linear parameters solved in each evaluation; q follows the exact solution of the lag
-  between the commands (piecewise constant), so the cost is smooth in d.
+  between the commands (piecewise constant), so the cost is smooth in d. With a
+  :class:`ValveModel`, the lag's input is the valve's opening through a dead band δ, and the
+  torque ``G (q - h z)`` with z the muscles' Bouc-Wen state of width w along q: G h is one
+  more linear coefficient, and δ and w are searched with (tau_v, d).
 * **Ball** (with a ball): ``x_ddot = -a_r (theta + theta_0) + k_c theta_ddot`` with a_r the
   rolling gain (5/7 g for a solid ball), theta_0 the level offset (the ball rests where
   the sensors read -theta_0) and k_c = c / m_e (the ball radius for a solid ball).
@@ -44,19 +47,25 @@ import scipy.optimize
 import scipy.signal
 from pamplate_sim.plant import PlantParams, linear_model
 
+from pamplate_control.valve_compensation import ValveCompensation, bouc_wen_step
+
 #: Axis -> (index of its valve, IMU gyro component and sign giving theta_dot, accelerometer component).
 AXES = {"x": (0, 1, -1.0, 0), "y": (1, 0, 1.0, 1)}
 #: [s] bounds of the valve time constant and of the delay searched.
 TAU_BOUNDS = (2e-3, 0.5)
 DELAY_BOUNDS = (0.0, 0.1)
-#: Starting points of the (tau_v, d) search: the cost can have local minima in d.
 #: [s] commands before the fits begin: the valve lag starts from rest at the first command.
 SETTLE = 0.5
 #: [rad] beyond this plate angle the linear model the fits assume is off (reference.yaml's limit).
 LINEAR_ANGLE = 0.1
 #: Fraction of the command intervals that may be gaps (longer than 1.5 periods) before a warning.
 MAX_LOST_COMMANDS = 0.01
+#: Starting points of the (tau_v, d) search: the cost can have local minima in d.
 STARTS = [(tau, d) for tau in (0.02, 0.05, 0.12) for d in (0.0, 0.01, 0.02, 0.035)]
+#: With a dead band or hysteresis in the model (each evaluation costs several times more): the
+#: delays', from two dead bands [V] (one start each left a 0.1 V dead band at -0.4 of the loop
+#: gain, or 15 kPa of hysteresis at 0.56 on one axis: local minima).
+NONLINEAR_STARTS = [(0.05, d, dead_band) for dead_band in (0.01, 0.05) for d in (0.0, 0.01, 0.02, 0.035)]
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,9 @@ UNITS = {
     "loop_gain": "rad/s^2/V",  # G = K K_v / J
     "valve_time_constant": "s",
     "delay": "s",  # command stamp to the command acting
+    "dead_band": "V",  # half-width around neutral (ValveModel.dead_band)
+    "hysteresis": "V",  # h = H / K_v, the loop's half-width in q (ValveModel.hysteresis)
+    "hysteresis_width": "V",  # W / K_v
     "gyro_bias": "rad/s",  # of the IMU component the axis reads (angular_velocity.y for x, .x for y)
     "gyro_scale": "-",
     "ball_weight": "rad/s^2/m",  # c_x, the ball's weight on the plate
@@ -164,22 +176,65 @@ def _project_lines(values: np.ndarray, ids: np.ndarray, tau: np.ndarray) -> np.n
     return out
 
 
-def lag_integral(stamps: np.ndarray, u: np.ndarray, tau: float, delay: float, t: np.ndarray) -> np.ndarray:
-    """Q(t) = int q with tau q_dot + q = u(s - delay), u held from each stamp; q = 0 before the first."""
+def dead_band(u: np.ndarray, width: float) -> np.ndarray:
+    """The valve's opening for the command ``u`` [V off neutral]: nothing within ``width`` of neutral
+    (pamplate_sim.effects.valve_target)."""
+    return np.sign(u) * np.maximum(np.abs(u) - width, 0.0)
+
+
+def _lag_at_commands(acting: np.ndarray, u: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """q at each acting instant (0 at the first) and each interval's decay, exactly."""
+    decay = np.exp(-np.diff(acting) / tau)
+    q = [0.0]
+    for a, target in zip(decay.tolist(), u.tolist(), strict=False):  # the lag's exact solution, command to command
+        q.append(a * q[-1] + (1.0 - a) * target)
+    return np.array(q), decay
+
+
+def lag_integral(stamps: np.ndarray, u: np.ndarray, tau: float, delay: float, t: np.ndarray,
+                 hysteresis_width: float | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Q(t) = int q with tau q_dot + q = u(s - delay), u held from each stamp; q = 0 before the first.
+    With ``hysteresis_width`` [V], (Q, Z): Z = int z, z the Bouc-Wen state of that width along q
+    (:func:`hysteresis_path`), by Simpson's rule over each command's interval and its part up to t."""
     acting = stamps + delay
     h = np.diff(acting)
-    decay = np.exp(-h / tau)
-    q = np.empty(len(u))
-    q[0] = 0.0
-    for k in range(len(h)):  # the lag's exact solution from one command to the next
-        q[k + 1] = decay[k] * q[k] + (1.0 - decay[k]) * u[k]
+    q, decay = _lag_at_commands(acting, u, tau)
     big_q = np.concatenate([[0.0], np.cumsum(u[:-1] * h + (q[:-1] - u[:-1]) * tau * (1.0 - decay))])
     k = np.searchsorted(acting, t, side="right") - 1
     before = k < 0
     k = np.maximum(k, 0)
     s = np.maximum(t - acting[k], 0.0)
-    value = big_q[k] + u[k] * s + (q[k] - u[k]) * tau * (1.0 - np.exp(-s / tau))
-    return np.where(before, 0.0, value)
+    value = np.where(before, 0.0, big_q[k] + u[k] * s + (q[k] - u[k]) * tau * (1.0 - np.exp(-s / tau)))
+    if hysteresis_width is None:
+        return value
+    z = hysteresis_path(q, hysteresis_width)
+
+    def z_integral(j, span):  # int z over [acting_j, acting_j + span], q moving monotonically towards u_j
+        def z_at(offset):
+            return bouc_wen_step(z[j], (q[j] - u[j]) * (np.exp(-offset / tau) - 1.0), hysteresis_width)
+
+        return span / 6.0 * (z[j] + 4.0 * z_at(span / 2.0) + z_at(span))
+
+    whole = np.arange(len(h))
+    big_z = np.concatenate([[0.0], np.cumsum(z_integral(whole, h))])
+    return value, np.where(before, 0.0, big_z[k] + z_integral(k, s))
+
+
+def hysteresis_path(q: np.ndarray, width: float) -> np.ndarray:
+    """Bouc-Wen z (from 0) at each sample of ``q``, which moves monotonically from one sample to
+    the next (the lag between commands): bouc_wen_step over each monotone run at once."""
+    step = np.diff(q)
+    moving = np.flatnonzero(step)
+    if not len(moving):
+        return np.zeros(len(q))
+    # a standstill belongs to the run it interrupts (or, before any move, to the first)
+    last_move = np.maximum.accumulate(np.where(step != 0, np.arange(len(step)), moving[0]))
+    direction = np.sign(step)[last_move]
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(direction)) + 1, [len(step)]])
+    z = np.zeros(len(q))
+    for a, b in zip(starts[:-1].tolist(), starts[1:].tolist(), strict=True):
+        z[a + 1:b + 1] = bouc_wen_step(z[a], q[a + 1:b + 1] - q[a], width)
+    return z
 
 
 def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -216,11 +271,33 @@ def lowpass(t: np.ndarray, values: np.ndarray, cutoff: float) -> np.ndarray:
     return out.reshape(values.shape)
 
 
+@dataclass(frozen=True)
+class ValveModel:
+    """The valve and muscle effects the plate fit takes into its model (both off: the linear model)."""
+
+    dead_band: bool = False  # the valve's dead band around neutral [V]
+    hysteresis: bool = False  # Bouc-Wen hysteresis of the muscles' torque, h and its width in volts of q
+
+    @property
+    def nonlinear(self) -> list[str]:
+        """Names of the searched parameters, in order."""
+        names = ["valve_time_constant", "delay"]
+        return names + ["dead_band"] * self.dead_band + ["hysteresis_width"] * self.hysteresis
+
+
+LINEAR = ValveModel()
+#: Bounds, start (None: the STARTS'), scale and the Jacobian's step of each searched parameter [s, s, V, V].
+SEARCH = {"valve_time_constant": (TAU_BOUNDS, None, 0.01, 1e-4), "delay": (DELAY_BOUNDS, None, 0.005, 1e-5),
+          "dead_band": ((0.0, 0.5), None, 0.01, 1e-4), "hysteresis_width": ((0.005, 1.0), 0.15, 0.05, 1e-4)}
+
+
 def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: float, ball_x, window: float,
-               neutral: float, cutoff: float, theta: np.ndarray):
+               neutral: float, cutoff: float, theta: np.ndarray, model: ValveModel):
     """The plate's fit over the IMU samples ``rows`` (``theta`` the angle there); the lag and
     the low-pass run over the whole recording (from its first command), so that they start
-    in the right state."""
+    in the right state. Returns the searched parameters (``model.nonlinear``) and the linear
+    coefficients (loop gain, [-G h], torque offset, [ball weight], tilt gain) with their
+    standard deviations, and the fit."""
     t = rec.imu_t
     rate = (sign * rec.gyro[:, AXES_BY_INDEX[axis]] / k)[rows]
     ids = _window_ids(t[rows], window)
@@ -229,9 +306,17 @@ def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: floa
     fixed = [t - t[0]] + ([] if ball_x is None else [_cumulative(t, ball_x)])
     fixed = _demean(np.column_stack([lowpass(t, np.column_stack(fixed), cutoff)[rows],
                                      _cumulative(t[rows], theta)]), ids)
+    names = model.nonlinear
 
     def regressors(p):
-        big_q = lowpass(t, lag_integral(rec.valve_t, u, p[0], p[1], t), cutoff)[rows]
+        value = dict(zip(names, p, strict=True))
+        opening = dead_band(u, value["dead_band"]) if model.dead_band else u
+        tau, delay = value["valve_time_constant"], value["delay"]
+        if model.hysteresis:
+            columns = lag_integral(rec.valve_t, opening, tau, delay, t, value["hysteresis_width"])
+        else:
+            columns = (lag_integral(rec.valve_t, opening, tau, delay, t),)
+        big_q = lowpass(t, np.column_stack(columns), cutoff)[rows]
         return np.column_stack([_demean(big_q, ids), fixed])
 
     def solve(p):
@@ -239,28 +324,30 @@ def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: floa
         coef, *_ = np.linalg.lstsq(a, y, rcond=None)
         return coef, y - a @ coef
 
+    lower, upper = ([SEARCH[n][0][side] for n in names] for side in (0, 1))
     best = None
-    for start in STARTS:
-        result = scipy.optimize.least_squares(
-            lambda p: solve(p)[1], start, bounds=([TAU_BOUNDS[0], DELAY_BOUNDS[0]], [TAU_BOUNDS[1], DELAY_BOUNDS[1]]),
-            x_scale=[0.01, 0.005], diff_step=1e-3,
-        )
+    for tau, d, *band in STARTS if model == LINEAR else NONLINEAR_STARTS:
+        start = [tau, d] + [band[0] if n == "dead_band" else SEARCH[n][1] for n in names[2:]]
+        result = scipy.optimize.least_squares(lambda p: solve(p)[1], start, bounds=(lower, upper),
+                                              x_scale=[SEARCH[n][2] for n in names], diff_step=1e-3)
         if best is None or result.cost < best.cost:
             best = result
     p = best.x
     coef, residual = solve(p)
-    # the whole Jacobian at the optimum: the linear columns, and the model's change with (tau, d)
+    # the whole Jacobian at the optimum: the linear columns, and the model's change with p
     columns = [regressors(p)]
-    for j, step in enumerate((1e-4, 1e-5)):
+    for j in range(len(p)):
+        step = SEARCH[names[j]][3]
         up, down = p.copy(), p.copy()
         up[j] += step
-        down[j] -= step
-        columns.append(((regressors(up) - regressors(down)) @ coef / (2 * step))[:, None])
+        down[j] = max(p[j] - step, lower[j])
+        columns.append(((regressors(up) - regressors(down)) @ coef / (up[j] - down[j]))[:, None])
     jac = np.column_stack(columns)
     cov = _covariance(jac, residual, free=len(np.unique(ids)))
     std = np.sqrt(np.diag(cov))
     fit = Fit(t[rows], rate, rate - residual, "rad/s")
-    return p, std[-2:], coef, std[:-2], fit
+    n = len(p)
+    return p, std[-n:], coef, std[:-n], fit
 
 
 def _ball_fit(rec: Recording, rows: np.ndarray, axis: int, t_imu, theta, window: float):
@@ -296,6 +383,7 @@ def identify_axis(
     ball: bool = True,
     start: float = -math.inf,
     end: float = math.inf,
+    valve_model: ValveModel = LINEAR,
 ) -> AxisIdentification:
     """Estimates of one axis (``"x"`` or ``"y"``); ``gyro_cutoff`` [Hz] the IMU's low-pass
     (simulator.yaml ``imu.lowpass_cutoff``; 0: none), put into the model. The fits use the
@@ -313,12 +401,17 @@ def identify_axis(
     k, b, theta, k_est, b_est = _gyro_calibration(t[rows], sign * rec.gyro[rows, gyro_component], accel_angle)
     with_ball = ball and np.count_nonzero(rec.touching & touch_rows) > 100
     ball_x = np.interp(t, rec.touch_t[rec.touching], rec.touch[rec.touching, index]) if with_ball else None
-    (tau, delay), (tau_std, delay_std), coef, coef_std, plate = _plate_fit(rec, rows, index, sign, k, ball_x,
-                                                                        window, neutral, gyro_cutoff, theta)
-    estimates = {
-        "loop_gain": Estimate(coef[0], math.hypot(coef_std[0], abs(coef[0]) * k_est.std / k)),
-        "valve_time_constant": Estimate(tau, tau_std),
-        "delay": Estimate(delay, delay_std),
+    searched, searched_std, coef, coef_std, plate = _plate_fit(rec, rows, index, sign, k, ball_x, window, neutral,
+                                                                gyro_cutoff, theta, valve_model)
+    gain, gain_std = coef[0], math.hypot(coef_std[0], abs(coef[0]) * k_est.std / k)
+    estimates = {"loop_gain": Estimate(gain, gain_std)}
+    estimates |= {name: Estimate(value, std)
+                  for name, value, std in zip(valve_model.nonlinear, searched, searched_std, strict=True)}
+    if valve_model.hysteresis:  # coef[1] = -G h
+        h = -coef[1] / gain
+        estimates["hysteresis"] = Estimate(h, math.hypot(coef_std[1] / gain, h * gain_std / gain))
+        coef, coef_std = np.delete(coef, 1), np.delete(coef_std, 1)
+    estimates |= {
         # the IMU component's bias: w_m = sign * gyro, so gyro's bias is sign * b
         "gyro_bias": Estimate(sign * b, b_est.std),
         "gyro_scale": Estimate(k - 1.0, k_est.std),
@@ -393,6 +486,33 @@ class Overlay:
     muscle_stiffness: Estimate  # [N m/rad]
     command_delay: Estimate  # [s] for controller.yaml delay.command
     gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
+    #: controller.yaml valve.* identified (ValveModel): dead_band [V], hysteresis and hysteresis_width [Pa]
+    valve: dict[str, Estimate] = field(default_factory=dict)
+
+
+def compensated(base: ValveCompensation, valve: dict[str, Estimate]) -> ValveCompensation:
+    """``base`` (controller.yaml valve.*) with the identified ``valve`` (Overlay.valve) in its place."""
+    return replace(base, **{name: e.value for name, e in valve.items()})
+
+
+def valve_estimates(estimates: dict[str, dict[str, Estimate]], valve_gain: float) -> dict[str, Estimate]:
+    """What controller.yaml ``valve.*`` (one value for both axes) can hold of the identified dead
+    band and hysteresis: the larger axis's dead band (too little compensation limit-cycles, too
+    much is only a relay of the excess: docs/control.md), the axes' (inverse-variance) mean hysteresis and
+    width in Pa (h and w are in volts of q: times the overlay's valve gain), the hysteresis only where
+    it is positive by twice its standard deviation and below its width (no inverse otherwise)."""
+    per_axis = [estimates[n] for n in AXES]
+    valve = {}
+    if all("dead_band" in e for e in per_axis):
+        valve["dead_band"] = max((e["dead_band"] for e in per_axis), key=lambda e: e.value)
+    if all("hysteresis" in e for e in per_axis):
+        h, w = (weighted_mean([e[q] for e in per_axis]) for q in ("hysteresis", "hysteresis_width"))
+        if h.value > 2 * h.std and h.value < w.value:
+            valve["hysteresis"] = Estimate(h.value * valve_gain, h.std * valve_gain)
+            valve["hysteresis_width"] = Estimate(w.value * valve_gain, w.std * valve_gain)
+        else:
+            valve["hysteresis"] = Estimate(0.0, h.std * valve_gain)
+    return valve
 
 
 def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) -> Overlay:
@@ -424,5 +544,6 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
                  estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES)])
     params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value,
                      muscle_stiffness=max(stiffness.value, 0.0))
-    return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params))
+    return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params),
+                   valve_estimates(estimates, valve_gain.value))
 

@@ -1,0 +1,139 @@
+"""The valve's dead band and the muscles' hysteresis in the plate fit (issue 15, parts 2-3).
+
+The linear plate fit reads a 0.1 V dead band under the 0.1 V excitation as a negative loop
+gain, and 15 kPa of hysteresis as a fifth of it (docs/identification.md, Limits).
+``ValveModel`` puts both into the fit's model: the lag's input through the dead band, and
+the torque ``G (q - h z)`` with z the Bouc-Wen state along q.
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import yaml
+from identification_runs import IMU, NOMINAL, excited_runs
+from pamplate_control.closed_loop import Delay
+from pamplate_control.identification import (
+    AXES,
+    LINEAR,
+    Estimate,
+    ValveModel,
+    combine,
+    hysteresis_path,
+    identify,
+    lag_integral,
+    loop_gains,
+    plant_overlay,
+    valve_estimates,
+)
+from pamplate_sim.effects import PlantEffects, hysteresis_rate
+from scipy.integrate import solve_ivp
+
+BOTH = ValveModel(dead_band=True, hysteresis=True)
+#: The plant's effects: inside REALISTIC's ranges (0.1 V, 15 kPa at their tops), both at once.
+DEAD_BAND, HYSTERESIS, WIDTH = 0.07, 1.0e4, 2.0e4  # [V], [Pa], [Pa] (the simulator's default width)
+COMMAND_DELAY = 0.0125  # [s]
+
+
+def test_the_hysteresis_integral_is_bouc_wen_along_the_lag():
+    """z along the exact lag between commands, and Z = int z, against scipy's solve_ivp of the
+    lag and the simulator's own Bouc-Wen rate (pamplate_sim.effects.hysteresis_rate)."""
+    rng = np.random.default_rng(1)
+    stamps = np.cumsum(rng.uniform(0.004, 0.006, 200))
+    u = np.repeat(rng.choice([-0.3, -0.1, 0.1, 0.3], 50), 4)  # held for several commands, like the PRBS
+    tau, delay, width = 0.04, 0.0123, 0.05
+    terms = SimpleNamespace(hysteresis_width=width)
+
+    def rate(s, y):
+        k = np.searchsorted(stamps + delay, s, side="right") - 1
+        q_rate = ((u[k] if k >= 0 else 0.0) - y[0]) / tau
+        return [q_rate, hysteresis_rate(np.array([y[1]]), np.array([q_rate]), terms)[0], y[1]]
+
+    t = np.linspace(stamps[0] + 0.02, stamps[-1], 300)
+    exact = solve_ivp(rate, (stamps[0], stamps[-1] + delay), [0.0, 0.0, 0.0], dense_output=True, rtol=1e-10,
+                      atol=1e-12, max_step=5e-4).sol
+    acting = stamps + delay
+    q, z_exact, _ = exact(acting)
+    z = hysteresis_path(q, width)
+    assert np.abs(z).max() > 0.9  # the loop saturates, and turns over
+    assert np.allclose(z, z_exact, atol=1e-6)
+    _, big_z = lag_integral(stamps, u, tau, delay, t, width)
+    # Simpson's rule within the commands' intervals: 5e-5 off at worst (the trapezoid: 1.8e-3) of 0.047
+    assert np.allclose(big_z, exact(t)[2], atol=2e-4)
+
+
+@functools.cache
+def experiment():
+    """The plate alone (no ball) on the nominal plant with both effects and 12.5 ms of command
+    delay, 8 s of the 0.1 V PRBS under the nominal plate loop; the linear fit and the fit with
+    both effects of the same recording."""
+    effects = PlantEffects(dead_band=DEAD_BAND, hysteresis=HYSTERESIS, hysteresis_width=WIDTH)
+    recorded = excited_runs([NOMINAL], effects, Delay(COMMAND_DELAY), 8.0, 0, NOMINAL, ball=False,
+                            imu_config=IMU)[0]
+    fits = {model: identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=model)
+            for model in (LINEAR, BOTH)}
+    return recorded, fits
+
+
+def test_a_dead_band_and_hysteresis_are_identified_from_the_plate_alone():
+    recorded, fits = experiment()
+    gains = loop_gains(NOMINAL)
+    linear = np.array([fits[LINEAR][n].estimates["loop_gain"].value for n in AXES]) / gains
+    assert np.all(np.abs(linear - 1) > 0.2), linear  # why the effects are in the model
+    for i, name in enumerate(AXES):
+        e = fits[BOTH][name].estimates
+        assert e["loop_gain"].value == pytest.approx(gains[i], rel=0.05), name
+        assert e["valve_time_constant"].value == pytest.approx(NOMINAL.valve_time_constant, rel=0.05), name
+        assert abs(e["delay"].value - COMMAND_DELAY) < 2e-3, name
+        assert e["dead_band"].value == pytest.approx(DEAD_BAND, abs=0.01), name
+        # h and w are in volts of q: H / K_v, W / K_v
+        assert e["hysteresis"].value * NOMINAL.valve_gain == pytest.approx(HYSTERESIS, rel=0.15), name
+        assert e["hysteresis_width"].value * NOMINAL.valve_gain == pytest.approx(WIDTH, rel=0.25), name
+    overlay = plant_overlay(combine([fits[BOTH]]), NOMINAL)
+    assert overlay.valve["dead_band"].value == pytest.approx(DEAD_BAND, abs=0.01)
+    assert overlay.valve["hysteresis"].value == pytest.approx(HYSTERESIS, rel=0.15)
+    assert overlay.valve["hysteresis_width"].value == pytest.approx(WIDTH, rel=0.25)
+
+
+def test_no_dead_band_or_hysteresis_is_found_where_there_is_none():
+    """The model with both effects on a plant with neither: the linear fit's answer, and no
+    compensation (the dead band's is the larger axis's: near 0; the hysteresis is not significant)."""
+    recorded = excited_runs([NOMINAL], None, Delay(COMMAND_DELAY), 8.0, 0, NOMINAL, ball=False, imu_config=IMU)[0]
+    result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=BOTH)
+    for i, name in enumerate(AXES):
+        assert result[name].estimates["loop_gain"].value == pytest.approx(loop_gains(NOMINAL)[i], rel=0.02)
+    overlay = plant_overlay(combine([result]), NOMINAL)
+    assert overlay.valve["dead_band"].value < 0.005
+    assert overlay.valve["hysteresis"].value < 0.05 * HYSTERESIS
+
+
+def test_valve_yaml_takes_the_larger_dead_band_and_only_a_significant_invertible_hysteresis():
+    def axes(dead_band, h, h_std, w):
+        return {"dead_band": Estimate(dead_band, 1e-3), "hysteresis": Estimate(h, h_std),
+                "hysteresis_width": Estimate(w, 1e-3)}
+
+    valve = valve_estimates({"x": axes(0.02, 0.10, 1e-3, 0.15), "y": axes(0.08, 0.10, 1e-3, 0.15)}, 1e5)
+    assert valve["dead_band"].value == 0.08  # too little compensation limit-cycles: the larger
+    assert valve["hysteresis"].value == pytest.approx(1e4) and valve["hysteresis_width"].value == pytest.approx(1.5e4)
+    assert valve_estimates({n: axes(0.0, 0.002, 2e-3, 0.15) for n in AXES}, 1e5)["hysteresis"].value == 0.0
+    assert valve_estimates({n: axes(0.0, 0.2, 1e-3, 0.15) for n in AXES}, 1e5)["hysteresis"].value == 0.0  # H >= W
+    assert valve_estimates({n: {} for n in AXES}, 1e5) == {}  # the linear model: nothing to say
+
+
+def test_the_identify_tool_writes_the_valve_compensation(tmp_path):
+    from identification_runs import write_bag
+    from pamplate_bringup.identify import main
+
+    recorded, fits = experiment()
+    bag = write_bag(recorded, tmp_path / "bag")
+    out = tmp_path / "identified"
+    assert main([str(bag), "--out", str(out), "--gyro-cutoff", str(IMU.lowpass_cutoff),
+                 "--dead-band", "--hysteresis"]) == 0
+    written = yaml.safe_load((out / "controller.yaml").read_text())["/**/controller"]["ros__parameters"]
+    expected = plant_overlay(combine([fits[BOTH]]), NOMINAL).valve
+    for name in ("dead_band", "hysteresis", "hysteresis_width"):
+        assert written["valve"][name] == pytest.approx(expected[name].value, rel=5e-3), name
+    assert "valve.dead_band" in (out / "identification.md").read_text()
