@@ -45,6 +45,7 @@ import numpy as np
 import scipy.integrate
 import scipy.optimize
 import scipy.signal
+from pamplate_sim.effects import valve_opening
 from pamplate_sim.plant import PlantParams, linear_model
 
 from pamplate_control.valve_compensation import ValveCompensation, bouc_wen_step
@@ -176,12 +177,6 @@ def _project_lines(values: np.ndarray, ids: np.ndarray, tau: np.ndarray) -> np.n
     return out
 
 
-def dead_band(u: np.ndarray, width: float) -> np.ndarray:
-    """The valve's opening for the command ``u`` [V off neutral]: nothing within ``width`` of neutral
-    (pamplate_sim.effects.valve_target)."""
-    return np.sign(u) * np.maximum(np.abs(u) - width, 0.0)
-
-
 def _lag_at_commands(acting: np.ndarray, u: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
     """q at each acting instant (0 at the first) and each interval's decay, exactly."""
     decay = np.exp(-np.diff(acting) / tau)
@@ -310,7 +305,7 @@ def _plate_fit(rec: Recording, rows: np.ndarray, axis: int, sign: float, k: floa
 
     def regressors(p):
         value = dict(zip(names, p, strict=True))
-        opening = dead_band(u, value["dead_band"]) if model.dead_band else u
+        opening = valve_opening(u, value["dead_band"]) if model.dead_band else u
         tau, delay = value["valve_time_constant"], value["delay"]
         if model.hysteresis:
             columns = lag_integral(rec.valve_t, opening, tau, delay, t, value["hysteresis_width"])

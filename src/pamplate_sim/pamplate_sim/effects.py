@@ -154,11 +154,16 @@ def muscle_torque(ang: np.ndarray, dp: np.ndarray, z: np.ndarray | None, gain, e
     return gain * effective * (1.0 + e.gain_rise * ang * ang) - e.stiffness * ang + e.torque_offset
 
 
+def valve_opening(u, dead_band):
+    """[V] the valve's opening for ``u`` [V off neutral]: nothing within ``dead_band`` of neutral."""
+    return np.sign(u) * np.maximum(np.abs(u) - dead_band, 0.0)
+
+
 def valve_target(u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
     """[Pa] the pressure difference the valve drives towards under u (2, ...) [V]: dead band,
     asymmetric gain, supply drop. A function of u alone: computed once while u is held."""
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max) - c.valve_neutral
-    opening = np.sign(u) * np.maximum(np.abs(u) - e.dead_band, 0.0)
+    opening = valve_opening(u, e.dead_band)
     span = np.maximum(c.valve_max - c.valve_neutral, c.valve_neutral - c.valve_min)
     gain = c.valve_gain * (1.0 + e.gain_asymmetry * np.sign(opening)) * (1.0 - e.supply_drop * np.abs(u) / span)
     return gain * opening
