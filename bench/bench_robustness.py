@@ -31,7 +31,8 @@ effects and delays) on every plant first, and designs each plant's controller on
 valve gain, valve lag, muscle stiffness and command delay identified on it
 (pamplate_control.identification, as the ``identify`` tool would from its bags); with
 ``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
---dead-band --hysteresis``: its controller compensates those, not the fixed ones). Targets
+--dead-band --hysteresis``, from the 0.2 V PRBS of identify_plate_valve: its controller
+compensates those, not the fixed ones). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -51,10 +52,12 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from identification_runs import excited_runs  # noqa: E402
+from identification_runs import EXCITATION, excited_runs  # noqa: E402
+from pamplate_bringup.scenario import load_scenarios  # noqa: E402
 from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
 from pamplate_control.control_loop import LoopDelays  # noqa: E402
+from pamplate_control.excitation import ExcitationConfig  # noqa: E402
 from pamplate_control.identification import (  # noqa: E402
     LINEAR,
     ValveModel,
@@ -91,8 +94,8 @@ def bench_config(path: Path, design_delay: float, dead_band: float | None, hyste
     config = load_controller_config(path)
     valve = config.valve
     return replace(config, delay=LoopDelays(design_delay, 0.0),
-                   valve=replace(valve, dead_band=valve.dead_band if dead_band is None else dead_band,
-                                 hysteresis=valve.hysteresis if hysteresis is None else hysteresis))
+                   valve=replace(valve, dead_band=valve.dead_band if dead_band is None else (dead_band,) * 2,
+                                 hysteresis=valve.hysteresis if hysteresis is None else (hysteresis,) * 2))
 
 
 def mean_delays(plants) -> np.ndarray:
@@ -105,15 +108,25 @@ def per_plant(config, delays: np.ndarray) -> list:
     return [replace(config, delay=LoopDelays(float(d), 0.0)) for d in delays]
 
 
+def scenario_excitation(name: str) -> ExcitationConfig:
+    """The PRBS of config/experiments.yaml's scenario ``name`` (its amplitude and bit period)."""
+    scenario = load_scenarios(ROOT / "config" / "experiments.yaml")[name]
+    controller = scenario.parameters["controller"]
+    return replace(EXCITATION, amplitude=controller["excitation.amplitude"],
+                   bit_period=controller["excitation.bit_period"])
+
+
 def identified(plants, effects: bool, design: PlantParams, duration: float, fallback_delay: float,
                valve_model: ValveModel = LINEAR) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
     """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
     ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
-    (``duration`` s, from 1 s on), the controller designed on ``design`` holding the plate. A
+    (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
+    dead band and hysteresis), the controller designed on ``design`` holding the plate. A
     plant whose identification gives no overlay keeps ``design`` and ``fallback_delay`` [s]."""
+    excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
     recorded = excited_runs(plants.params, plants.effects if effects else None,
                             Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
-                            ball=False, imu_config=IMU)
+                            excitation, ball=False, imu_config=IMU)
     designs, delays, valves, true_delays = [], [], [], mean_delays(plants)
     print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | "
           "valve.* identified (true x, y) | warning |")
@@ -136,7 +149,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
         truth = (f"dead band {plants.effects.dead_band[0, i]:.3f}, {plants.effects.dead_band[1, i]:.3f} V, "
                  f"hysteresis {plants.effects.hysteresis[0, i]:.0f}, {plants.effects.hysteresis[1, i]:.0f} Pa"
                  if effects else "none")
-        found = ", ".join(f"{name} {e.value:.4g}" for name, e in overlay.valve.items())
+        found = ", ".join(f"{name} {pair[0].value:.4g}, {pair[1].value:.4g}" for name, pair in overlay.valve.items())
         print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
               f"{found or '-'} ({truth}) | {'; '.join(warnings)} |", flush=True)
     return designs, np.array(delays), valves
@@ -276,12 +289,12 @@ def main() -> None:
         designed = (f"designed on each plant's identified parameters and delay ({args.experiment:g} s plate-only "
                     f"experiments under a loop designed on {on})"
                     + ("; valve dead band and hysteresis as identified" if args.identify_valve else ""))
+    compensating = ("" if args.identify_valve else
+                    f", {args.design_dead_band:g} V dead band, {args.design_hysteresis:g} Pa hysteresis")
     m = measure(plants, effects, config, design, designs)
     seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
-          f"{designed}, {args.design_dead_band:g} V dead band, "
-          f"{args.design_hysteresis:g} Pa hysteresis: "
-          f"{seconds:.0f} s wall, {cpu:.0f} s CPU, "
+          f"{designed}{compensating}: {seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
 
 

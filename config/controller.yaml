@@ -69,15 +69,15 @@
     # without one left 2.6 mm of limit cycle. Set it to your valve's (too much is milder
     # than too little: 0.05 V short of a 0.1 V dead band left 9.5 mm).
     valve:
-      dead_band: 0.0             # [V] half-width around neutral
+      dead_band: [0.0, 0.0]      # [V] half-width around neutral, x and y valve
       dead_band_smoothing: 0.02  # [V]
       # The muscles' pressure-force hysteresis (Bouc-Wen: torque K (dp - H z), z built up over
       # hysteresis_width of travel; H < W): the loop follows z through a valve model and opens the
       # valves so that dp - H z moves as the design's dp. 0 = off: the simulated muscles have
       # none. Set it to your muscles' (docs/control.md, "Muscle hysteresis compensation"):
       # too much is a relay (19 kPa on a 15 kPa plant left 2.3 mm of error, 15 kPa 0.24 mm).
-      hysteresis: 0.0            # [Pa] H
-      hysteresis_width: 2.0e+4   # [Pa] W
+      hysteresis: [0.0, 0.0]     # [Pa] H, x and y muscle pair
+      hysteresis_width: [2.0e+4, 2.0e+4]  # [Pa] W
     # Offset-free control (docs/control.md, "Offset-free control and delays"): constant
     # disturbances learnt per axis as random walks, compensated in the reference and the
     # feedforward. All 0: off (the filter without them). The valve offset's drift sets how

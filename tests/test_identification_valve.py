@@ -9,12 +9,13 @@ the torque ``G (q - h z)`` with z the Bouc-Wen state along q.
 from __future__ import annotations
 
 import functools
+from dataclasses import asdict
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import yaml
-from identification_runs import IMU, NOMINAL, excited_runs
+from identification_runs import CONTROLLER, IMU, NOMINAL, excited_runs
 from pamplate_control.closed_loop import Delay
 from pamplate_control.identification import (
     AXES,
@@ -29,6 +30,8 @@ from pamplate_control.identification import (
     plant_overlay,
     valve_estimates,
 )
+from pamplate_control.valve_compensation import ValveCompensation
+from pamplate_runtime.config import from_mapping
 from pamplate_sim.effects import PlantEffects, hysteresis_rate
 from scipy.integrate import solve_ivp
 
@@ -93,33 +96,40 @@ def test_a_dead_band_and_hysteresis_are_identified_from_the_plate_alone():
         assert e["hysteresis"].value * NOMINAL.valve_gain == pytest.approx(HYSTERESIS, rel=0.15), name
         assert e["hysteresis_width"].value * NOMINAL.valve_gain == pytest.approx(WIDTH, rel=0.25), name
     overlay = plant_overlay(combine([fits[BOTH]]), NOMINAL)
-    assert overlay.valve["dead_band"].value == pytest.approx(DEAD_BAND, abs=0.01)
-    assert overlay.valve["hysteresis"].value == pytest.approx(HYSTERESIS, rel=0.15)
-    assert overlay.valve["hysteresis_width"].value == pytest.approx(WIDTH, rel=0.25)
+    for axis in range(2):
+        assert overlay.valve["dead_band"][axis].value == pytest.approx(DEAD_BAND, abs=0.01)
+        assert overlay.valve["hysteresis"][axis].value == pytest.approx(HYSTERESIS, rel=0.15)
+        assert overlay.valve["hysteresis_width"][axis].value == pytest.approx(WIDTH, rel=0.25)
 
 
 def test_no_dead_band_or_hysteresis_is_found_where_there_is_none():
     """The model with both effects on a plant with neither: the linear fit's answer, and no
-    compensation (the dead band's is the larger axis's: near 0; the hysteresis is not significant)."""
+    compensation (the dead band near 0, the hysteresis not significant)."""
     recorded = excited_runs([NOMINAL], None, Delay(COMMAND_DELAY), 8.0, 0, NOMINAL, ball=False, imu_config=IMU)[0]
     result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=BOTH)
     for i, name in enumerate(AXES):
         assert result[name].estimates["loop_gain"].value == pytest.approx(loop_gains(NOMINAL)[i], rel=0.02)
     overlay = plant_overlay(combine([result]), NOMINAL)
-    assert overlay.valve["dead_band"].value < 0.005
-    assert overlay.valve["hysteresis"].value < 0.05 * HYSTERESIS
+    for axis in range(2):
+        assert overlay.valve["dead_band"][axis].value < 0.005
+        assert overlay.valve["hysteresis"][axis].value < 0.05 * HYSTERESIS
 
 
-def test_valve_yaml_takes_the_larger_dead_band_and_only_a_significant_invertible_hysteresis():
+def test_valve_yaml_takes_each_axis_s_dead_band_and_only_a_significant_invertible_hysteresis():
     def axes(dead_band, h, h_std, w):
         return {"dead_band": Estimate(dead_band, 1e-3), "hysteresis": Estimate(h, h_std),
                 "hysteresis_width": Estimate(w, 1e-3)}
 
-    valve = valve_estimates({"x": axes(0.02, 0.10, 1e-3, 0.15), "y": axes(0.08, 0.10, 1e-3, 0.15)}, 1e5)
-    assert valve["dead_band"].value == 0.08  # too little compensation limit-cycles: the larger
-    assert valve["hysteresis"].value == pytest.approx(1e4) and valve["hysteresis_width"].value == pytest.approx(1.5e4)
-    assert valve_estimates({n: axes(0.0, 0.002, 2e-3, 0.15) for n in AXES}, 1e5)["hysteresis"].value == 0.0
-    assert valve_estimates({n: axes(0.0, 0.2, 1e-3, 0.15) for n in AXES}, 1e5)["hysteresis"].value == 0.0  # H >= W
+    def values(valve, name):
+        return [e.value for e in valve[name]]
+
+    valve = valve_estimates({"x": axes(0.02, 0.10, 1e-3, 0.15), "y": axes(0.08, 0.05, 1e-3, 0.15)}, 1e5)
+    assert values(valve, "dead_band") == [0.02, 0.08]
+    assert values(valve, "hysteresis") == pytest.approx([1e4, 5e3])
+    assert values(valve, "hysteresis_width") == pytest.approx([1.5e4, 1.5e4])
+    # x not positive by 2 std, y not below its width (no inverse): neither compensated
+    valve = valve_estimates({"x": axes(0.0, 0.002, 2e-3, 0.15), "y": axes(0.0, 0.2, 1e-3, 0.15)}, 1e5)
+    assert values(valve, "hysteresis") == [0.0, 0.0]
     assert valve_estimates({n: {} for n in AXES}, 1e5) == {}  # the linear model: nothing to say
 
 
@@ -135,5 +145,10 @@ def test_the_identify_tool_writes_the_valve_compensation(tmp_path):
     written = yaml.safe_load((out / "controller.yaml").read_text())["/**/controller"]["ros__parameters"]
     expected = plant_overlay(combine([fits[BOTH]]), NOMINAL).valve
     for name in ("dead_band", "hysteresis", "hysteresis_width"):
-        assert written["valve"][name] == pytest.approx(expected[name].value, rel=5e-3), name
+        # the bag's round trip (stamps to the nanosecond) moves the fit a little: within 2 std
+        for value, e in zip(written["valve"][name], expected[name], strict=True):
+            assert value == pytest.approx(e.value, abs=2 * e.std), (name, value, e)
+    # what the controller reads back over its own valve.*: the identified compensation, per axis
+    read = from_mapping(ValveCompensation, "valve", asdict(CONTROLLER.valve) | written["valve"])
+    assert asdict(read) == asdict(CONTROLLER.valve) | {k: tuple(v) for k, v in written["valve"].items()}
     assert "valve.dead_band" in (out / "identification.md").read_text()

@@ -114,7 +114,8 @@ def test_a_valve_dead_band_makes_a_limit_cycle_that_its_compensation_removes():
     effects = PlantEffects(dead_band=0.1)
     means = []
     for dead_band in (0.0, 0.1):
-        config = replace(CONTROLLER, valve=replace(CONTROLLER.valve, dead_band=dead_band, dead_band_smoothing=0.02))
+        config = replace(CONTROLLER, valve=replace(CONTROLLER.valve, dead_band=(dead_band,) * 2,
+                                                              dead_band_smoothing=0.02))
         run = run_rig(PARAMS, config, TOUCH, IMU, [start(0.1)], 4.0, seed=1, effects=effects)
         assert not run.left_plate.any()
         means.append(error(run)[run.t >= 3.0, 0].mean())
@@ -127,7 +128,7 @@ def test_a_muscle_hysteresis_makes_a_limit_cycle_that_its_compensation_removes()
     delayed = replace(CONTROLLER, delay=LoopDelays(0.0125, 0.0))
     means = []
     for hysteresis in (0.0, 1.5e4):
-        config = replace(delayed, valve=replace(CONTROLLER.valve, hysteresis=hysteresis))
+        config = replace(delayed, valve=replace(CONTROLLER.valve, hysteresis=(hysteresis,) * 2))
         run = run_rig(PARAMS, config, TOUCH, IMU, [start(0.1)], 4.0, seed=1, effects=effects, command_delay=0.0125)
         assert not run.left_plate.any()
         means.append(error(run)[run.t >= 3.0, 0].mean())

@@ -20,6 +20,7 @@ from scipy.integrate import solve_ivp
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
 HYSTERESIS, WIDTH = 1.5e4, 2.0e4  # [Pa] the top of REALISTIC's range, the simulator's default width
 PERIOD = 0.005  # [s]
+HYSTERETIC = replace(NO_COMPENSATION, hysteresis=(HYSTERESIS,) * 2, hysteresis_width=(WIDTH,) * 2)
 
 
 def simulated_hysteresis(z0: float, dp_path) -> float:
@@ -50,7 +51,7 @@ def effective_pressure_error(opening) -> float:
     hysteresis, both axes, the valves opened to ``opening(compensator, t, u)``; the design dp is
     the lag of K_v u the law's model assumes."""
     kv, tau = PARAMS.valve_gain, PARAMS.valve_time_constant
-    compensator = HysteresisCompensator(replace(NO_COMPENSATION, hysteresis=HYSTERESIS, hysteresis_width=WIDTH),
+    compensator = HysteresisCompensator(HYSTERETIC,
                                         kv, tau)
     terms = SimpleNamespace(hysteresis_width=WIDTH)
     rng = np.random.default_rng(0)
@@ -84,7 +85,7 @@ def test_the_compensated_muscles_act_as_the_design_model_s():
 
 
 def test_a_settled_pressure_is_held_and_a_saturated_hysteresis_is_offset():
-    compensator = HysteresisCompensator(replace(NO_COMPENSATION, hysteresis=HYSTERESIS, hysteresis_width=WIDTH),
+    compensator = HysteresisCompensator(HYSTERETIC,
                                         PARAMS.valve_gain, PARAMS.valve_time_constant)
     compensator.sent(0.0, np.array([0.5, -0.5]))
     compensator.advance(2.0)  # 40 time constants: dp at K_v u, z 1 - exp(-K_v u / W) its way
@@ -100,20 +101,36 @@ def test_a_settled_pressure_is_held_and_a_saturated_hysteresis_is_offset():
 
 
 def test_a_hysteresis_without_an_inverse_is_refused():
-    with pytest.raises(ValueError, match="valve.hysteresis must be below valve.hysteresis_width"):
-        replace(NO_COMPENSATION, hysteresis=2e4, hysteresis_width=2e4)
+    with pytest.raises(ValueError, match=r"valve.hysteresis \[0.0, 20000.0\] must be below valve.hysteresis_width"):
+        replace(NO_COMPENSATION, hysteresis=(0.0, 2e4), hysteresis_width=(1e4, 2e4))
+    with pytest.raises(ValueError, match="hysteresis_width must be positive"):
+        replace(NO_COMPENSATION, hysteresis_width=(0.0, 2e4))
 
 
 def test_dead_band_compensation_inverts_the_dead_band_outside_its_smoothing():
-    valve = replace(NO_COMPENSATION, dead_band=0.1, dead_band_smoothing=0.02)
-    u = np.array([-0.5, -0.02, -0.01, 0.0, 0.01, 0.3])
+    valve = replace(NO_COMPENSATION, dead_band=(0.1, 0.1), dead_band_smoothing=0.02)
+    u = np.repeat([[-0.5], [-0.02], [-0.01], [0.0], [0.01], [0.3]], 2, axis=1)  # commands (x, y)
     sent = valve.voltage(u)
-    np.testing.assert_allclose(sent, [-0.6, -0.12, -0.06, 0.0, 0.06, 0.4])
+    np.testing.assert_allclose(sent[:, 0], [-0.6, -0.12, -0.06, 0.0, 0.06, 0.4])
+    np.testing.assert_array_equal(sent[:, 0], sent[:, 1])
     # what a valve with that dead band opens: the command, outside the ramp
     opening = np.sign(sent) * np.maximum(np.abs(sent) - 0.1, 0.0)
     np.testing.assert_allclose(opening[[0, 1, 5]], u[[0, 1, 5]])
     np.testing.assert_array_equal(NO_COMPENSATION.voltage(u), u)
     with pytest.raises(ValueError, match="dead_band_smoothing"):
-        replace(NO_COMPENSATION, dead_band=0.1)
+        replace(NO_COMPENSATION, dead_band=(0.0, 0.1))
+
+
+def test_each_axis_has_its_own_dead_band_and_hysteresis():
+    valve = replace(NO_COMPENSATION, dead_band=(0.1, 0.0), dead_band_smoothing=0.02)
+    np.testing.assert_allclose(valve.voltage(np.array([0.3, 0.3])), [0.4, 0.3])
+    compensator = HysteresisCompensator(replace(NO_COMPENSATION, hysteresis=(HYSTERESIS, 0.0),
+                                                hysteresis_width=(WIDTH,) * 2),
+                                        PARAMS.valve_gain, PARAMS.valve_time_constant)
+    compensator.advance(0.0)
+    compensator.z = np.array([1.0, 1.0])
+    u = np.array([0.7, 0.7])
+    # x: H z / K_v added (z saturated, dp moving its way); y: no hysteresis, the law's u as it is
+    np.testing.assert_allclose(compensator.opening(0.0, u), [0.7 + HYSTERESIS / PARAMS.valve_gain, 0.7])
 
 

@@ -105,9 +105,10 @@ def controller_text(overlay: Overlay) -> str:
     lines = [f"# Identified command delay {overlay.command_delay.value * 1e3:.2f} +- "
              f"{overlay.command_delay.std * 1e3:.2f} ms (docs/identification.md)"]
     if overlay.valve:
-        parameters["valve"] = {name: round(float(e.value), 6) for name, e in overlay.valve.items()}
-        lines += [f"# valve.{_comment(name, e)}" for name, e in overlay.valve.items()]
-        lines.append("# (one value for both axes: the larger dead band, the axes' mean hysteresis; "
+        parameters["valve"] = {name: [round(float(e.value), 6) for e in pair] for name, pair in overlay.valve.items()}
+        lines += [f"# valve.{_comment(name, e)} ({axis})" for name, pair in overlay.valve.items()
+                  for axis, e in zip(AXES, pair, strict=True)]
+        lines.append("# (a hysteresis not positive by twice its std, or not below its width, is written as 0: "
                      "docs/identification.md)")
     body = {"/**/controller": {"ros__parameters": parameters}}
     return "\n".join(lines) + "\n" + yaml.safe_dump(body)
@@ -187,8 +188,8 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
         f"(base {base_fields['valve_gain']:.5g}), valve_time_constant {overlay.valve_time_constant.value:.4g} s "
         f"(base {base_fields['valve_time_constant']:.4g}); `{written.controller.name}`: delay.command "
         f"{max(0.0, overlay.command_delay.value) * 1e3:.2f} ms"
-        + "".join(f", valve.{name} {e.value:.4g} {'V' if name == 'dead_band' else 'Pa'}"
-                  for name, e in overlay.valve.items()) + ".", "",
+        + "".join(f", valve.{name} {', '.join(f'{e.value:.4g}' for e in pair)} {'V' if name == 'dead_band' else 'Pa'}"
+                  for name, pair in overlay.valve.items()) + ".", "",
         "## Fits (measured against predicted; residuals)", "",
         "| bag | axis | plate residual RMS | ball residual RMS | figure |", "| --- | --- | --- | --- | --- |",
         *rows, ""])

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pamplate_runtime.config import NODE_PARAMETERS
+from pamplate_runtime.config import NODE_PARAMETERS, from_mapping
 from pamplate_runtime.params_files import flatten, node_key
 from pamplate_sim.plant import STATE_SIZE, PlantParams, level_offset_columns, linear_model
 
@@ -143,11 +143,8 @@ class ControllerConfig:
         groups = {}
         for prefix, group_cls in GROUPS.items():
             items = {f.name: values[f"{prefix}.{f.name}"] for f in fields(group_cls)}
-            for name, value in items.items():
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ValueError(f"{prefix}.{name} must be a number, got {value!r}")
             try:
-                groups[prefix.replace(".", "_")] = group_cls(**{k: float(v) for k, v in items.items()})
+                groups[prefix.replace(".", "_")] = from_mapping(group_cls, prefix, items)
             except ValueError as error:
                 raise (error if str(error).startswith(f"{prefix}.") else ValueError(f"{prefix}: {error}")) from None
         explicit = {}

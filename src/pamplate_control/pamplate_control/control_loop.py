@@ -134,7 +134,8 @@ class ControlLoop:
         self.config, self.use_feedforward, self.delays, self.valve = config, use_feedforward, delays, valve
         self.plate_only = plate_only
         self._hysteresis = (
-            HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant) if valve.hysteresis else None
+            HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant)
+            if max(valve.hysteresis) > 0 else None
         )
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()
         self._touching = False

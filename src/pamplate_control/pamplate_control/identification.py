@@ -481,32 +481,33 @@ class Overlay:
     muscle_stiffness: Estimate  # [N m/rad]
     command_delay: Estimate  # [s] for controller.yaml delay.command
     gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
-    #: controller.yaml valve.* identified (ValveModel): dead_band [V], hysteresis and hysteresis_width [Pa]
-    valve: dict[str, Estimate] = field(default_factory=dict)
+    #: controller.yaml valve.* identified (ValveModel), per axis (x, y): dead_band [V], hysteresis and
+    #: hysteresis_width [Pa]
+    valve: dict[str, tuple[Estimate, Estimate]] = field(default_factory=dict)
 
 
-def compensated(base: ValveCompensation, valve: dict[str, Estimate]) -> ValveCompensation:
+def compensated(base: ValveCompensation, valve: dict[str, tuple[Estimate, Estimate]]) -> ValveCompensation:
     """``base`` (controller.yaml valve.*) with the identified ``valve`` (Overlay.valve) in its place."""
-    return replace(base, **{name: e.value for name, e in valve.items()})
+    return replace(base, **{name: tuple(float(e.value) for e in pair) for name, pair in valve.items()})
 
 
-def valve_estimates(estimates: dict[str, dict[str, Estimate]], valve_gain: float) -> dict[str, Estimate]:
-    """What controller.yaml ``valve.*`` (one value for both axes) can hold of the identified dead
-    band and hysteresis: the larger axis's dead band (too little compensation limit-cycles, too
-    much is only a relay of the excess: docs/control.md), the axes' (inverse-variance) mean hysteresis and
-    width in Pa (h and w are in volts of q: times the overlay's valve gain), the hysteresis only where
-    it is positive by twice its standard deviation and below its width (no inverse otherwise)."""
+def valve_estimates(estimates: dict[str, dict[str, Estimate]], valve_gain: float) -> dict[str, tuple[Estimate, ...]]:
+    """What controller.yaml ``valve.*`` can hold of each axis's identified dead band and
+    hysteresis: the hysteresis and its width in Pa (h and w are in volts of q: times the
+    overlay's valve gain), the hysteresis only where it is positive by twice its standard
+    deviation and below its width (0 otherwise: no inverse, or nothing to compensate)."""
     per_axis = [estimates[n] for n in AXES]
     valve = {}
     if all("dead_band" in e for e in per_axis):
-        valve["dead_band"] = max((e["dead_band"] for e in per_axis), key=lambda e: e.value)
+        valve["dead_band"] = tuple(e["dead_band"] for e in per_axis)
     if all("hysteresis" in e for e in per_axis):
-        h, w = (weighted_mean([e[q] for e in per_axis]) for q in ("hysteresis", "hysteresis_width"))
-        if h.value > 2 * h.std and h.value < w.value:
-            valve["hysteresis"] = Estimate(h.value * valve_gain, h.std * valve_gain)
-            valve["hysteresis_width"] = Estimate(w.value * valve_gain, w.std * valve_gain)
-        else:
-            valve["hysteresis"] = Estimate(0.0, h.std * valve_gain)
+        hysteresis, width = [], []
+        for e in per_axis:
+            h, w = e["hysteresis"], e["hysteresis_width"]
+            significant = h.value > 2 * h.std and h.value < w.value
+            hysteresis.append(Estimate(h.value * valve_gain if significant else 0.0, h.std * valve_gain))
+            width.append(Estimate(w.value * valve_gain, w.std * valve_gain))
+        valve["hysteresis"], valve["hysteresis_width"] = tuple(hysteresis), tuple(width)
     return valve
 
 

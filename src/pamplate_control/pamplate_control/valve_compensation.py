@@ -13,7 +13,8 @@ torque is K dp and dp follows K_v u with the valve's lag. Two effects of a real 
   (u + H z / K_v while z is saturated). z forgets its past within a few W of travel, so a
   model that drifts from the plant (gain, dead band, flow) catches up on the next large move.
 
-The estimator is told u, not what was sent: its model has neither effect.
+Both are per axis (each axis has its valve and its muscle pair). The estimator is told u,
+not what was sent: its model has neither effect.
 """
 
 from __future__ import annotations
@@ -26,32 +27,39 @@ from pamplate_runtime.config import documented
 
 @dataclass(frozen=True)
 class ValveCompensation:
-    """The valve and muscle effects the loop compensates (controller.yaml ``valve.*``)."""
+    """The valve and muscle effects the loop compensates (controller.yaml ``valve.*``), per axis
+    [x, y]: each valve and each muscle pair has its own."""
 
-    dead_band: float = documented("V", "valves' dead band half-width, added to the command in its direction")
+    dead_band: tuple[float, float] = documented("V", "valves' dead band half-width [x, y], added to the command in "
+                                                     "its direction")
     dead_band_smoothing: float = documented("V", "command over which the dead band is ramped in (no chatter at 0)")
-    hysteresis: float = documented("Pa", "muscles' hysteresis H (torque K (dp - H z)); 0: not compensated")
-    hysteresis_width: float = documented("Pa", "pressure-difference travel W over which the hysteresis builds up")
+    hysteresis: tuple[float, float] = documented("Pa", "muscles' hysteresis H [x, y] (torque K (dp - H z)); "
+                                                       "0: not compensated")
+    hysteresis_width: tuple[float, float] = documented("Pa", "pressure-difference travel W [x, y] over which the "
+                                                             "hysteresis builds up")
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"valve.{name} must be a number >= 0, got {value}")
-        if self.dead_band > 0 and self.dead_band_smoothing <= 0:
+            if not np.all(np.isfinite(value) & (np.asarray(value) >= 0)):
+                raise ValueError(f"valve.{name} must be >= 0, got {value}")
+        if not min(self.hysteresis_width) > 0:  # z's rate is dp's over W
+            raise ValueError(f"valve.hysteresis_width must be positive, got {list(self.hysteresis_width)}")
+        if max(self.dead_band) > 0 and self.dead_band_smoothing <= 0:
             raise ValueError("valve.dead_band_smoothing must be positive with a dead band (a step would chatter)")
-        if self.hysteresis > 0 and not self.hysteresis < self.hysteresis_width:
+        if any(h > 0 and not h < w for h, w in zip(self.hysteresis, self.hysteresis_width, strict=True)):
             # against z the effective pressure moves (1 - H/W) as fast as dp: no inverse at H >= W
-            raise ValueError("valve.hysteresis must be below valve.hysteresis_width (no inverse otherwise)")
+            raise ValueError(f"valve.hysteresis {list(self.hysteresis)} must be below valve.hysteresis_width "
+                             f"{list(self.hysteresis_width)} on each axis (no inverse otherwise)")
 
     def voltage(self, u: np.ndarray) -> np.ndarray:
         """[V off neutral] to send for the opening ``u``: u plus the dead band in its direction,
         ramped in over |u| < dead_band_smoothing (the inverse of the dead band outside it)."""
-        if self.dead_band == 0:
+        if max(self.dead_band) == 0:
             return u
-        return u + self.dead_band * np.clip(u / self.dead_band_smoothing, -1.0, 1.0)
+        return u + np.asarray(self.dead_band) * np.clip(u / self.dead_band_smoothing, -1.0, 1.0)
 
 
-NO_COMPENSATION = ValveCompensation(0.0, 0.0, 0.0, 0.0)
+NO_COMPENSATION = ValveCompensation((0.0, 0.0), 0.0, (0.0, 0.0), (2.0e4, 2.0e4))
 
 
 def bouc_wen_step(z: np.ndarray, travel: np.ndarray, width: float) -> np.ndarray:
@@ -69,9 +77,10 @@ class HysteresisCompensator:
     """dp and z of both axes, followed from the commands sent as they act on the valves."""
 
     def __init__(self, compensation: ValveCompensation, valve_gain: float, valve_time_constant: float):
-        if not compensation.hysteresis > 0:
+        if not max(compensation.hysteresis) > 0:
             raise ValueError("no hysteresis to compensate (valve.hysteresis is 0)")
-        self.hysteresis, self.width = compensation.hysteresis, compensation.hysteresis_width
+        self.hysteresis = np.asarray(compensation.hysteresis)
+        self.width = np.asarray(compensation.hysteresis_width)
         self.valve_gain, self.time_constant = valve_gain, valve_time_constant
         self.time: float | None = None  # [s] of the model's state
         self.dp = np.zeros(2)  # [Pa]

@@ -58,10 +58,11 @@ def from_mapping(cls, prefix: str, values: Mapping[str, Any]):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
                 raise ValueError(f"{where} must be a number, got {value!r}")
             converted[name] = float(value)
-        else:  # a 3-vector
+        else:  # a vector: tuple[float, float] per axis (x, y), tuple[float, float, float] x y z
+            length = kind.count("float")
             vector = np.asarray(value, dtype=float) if isinstance(value, (list, tuple, np.ndarray)) else None
-            if vector is None or vector.shape != (3,):
-                raise ValueError(f"{where} must be a list of 3 numbers, got {value!r}")
+            if vector is None or vector.shape != (length,):
+                raise ValueError(f"{where} must be a list of {length} numbers, got {value!r}")
             converted[name] = tuple(float(v) for v in vector)
     return cls(**converted)
 
