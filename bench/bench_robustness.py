@@ -40,9 +40,11 @@ steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -117,22 +119,26 @@ def scenario_excitation(name: str) -> ExcitationConfig:
 
 
 def identified(plants, effects: bool, design: PlantParams, duration: float, fallback_delay: float,
-               valve_model: ValveModel = LINEAR) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
+               valve_model: ValveModel = LINEAR, jobs: int = 1) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
     """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
     ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
     (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
-    dead band and hysteresis), the controller designed on ``design`` holding the plate. A
-    plant whose identification gives no overlay keeps ``design`` and ``fallback_delay`` [s]."""
+    dead band and hysteresis), the controller designed on ``design`` holding the plate, the fits
+    in ``jobs`` processes. A plant whose identification gives no overlay keeps ``design`` and
+    ``fallback_delay`` [s]."""
     excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
     recorded = excited_runs(plants.params, plants.effects if effects else None,
                             Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
                             excitation, ball=False, imu_config=IMU)
     designs, delays, valves, true_delays = [], [], [], mean_delays(plants)
+    errors = {"gain": [], "delay": [], "dead_band": [], "hysteresis": []}  # identified against true, per axis
     print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | "
           "valve.* identified (true x, y) | warning |")
     print("| --- | --- | --- | --- | --- |")
-    for i, r in enumerate(recorded):
-        axes = identify(r.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
+    fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
+    with ProcessPoolExecutor(jobs) as pool:
+        fits = list(pool.map(fit, [r.recording for r in recorded]))
+    for i, axes in enumerate(fits):
         warnings = [w for axis in axes.values() for w in axis.warnings]
         try:
             overlay = plant_overlay(combine([axes]), PARAMS)
@@ -152,7 +158,42 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
         found = ", ".join(f"{name} {pair[0].value:.4g}, {pair[1].value:.4g}" for name, pair in overlay.valve.items())
         print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
               f"{found or '-'} ({truth}) | {'; '.join(warnings)} |", flush=True)
+        errors["gain"] += list(ratio)
+        errors["delay"].append(delays[-1] - true_delays[i])
+        if effects and overlay.valve:
+            errors["dead_band"] += [e.value - plants.effects.dead_band[a, i] for a, e in
+                                    enumerate(overlay.valve["dead_band"])]
+            errors["hysteresis"] += [(e.value, plants.effects.hysteresis[a, i]) for a, e in
+                                     enumerate(overlay.valve["hysteresis"])]
+    identification_summary(errors)
     return designs, np.array(delays), valves
+
+
+def identification_summary(errors: dict[str, list]) -> None:
+    """What the identification found against the plants' true values, over the plants not refused."""
+    gain, delay = np.array(errors["gain"]), np.array(errors["delay"]) * 1e3
+    if not len(gain):
+        return
+    print(f"\nIdentified against true: loop gain median {np.median(gain):.3f}, {gain.min():.2f}-{gain.max():.2f}, "
+          f"{np.sum(abs(gain - 1) <= 0.2)} of {len(gain)} axes within 20 %; command delay median "
+          f"{np.median(delay):+.1f} ms, {delay.min():+.1f} to {delay.max():+.1f} ms, "
+          f"{np.sum(abs(delay) <= 2)} of {len(delay)} within 2 ms")
+    if errors["dead_band"]:
+        band = np.array(errors["dead_band"])
+        found = np.array([h for h, _ in errors["hysteresis"]])
+        true = np.array([t for _, t in errors["hysteresis"]])
+        ratio = found[found > 0] / true[found > 0]
+        elsewhere = (f", elsewhere median {np.median(ratio):.2f} of the true, {ratio.min():.2f}-{ratio.max():.2f}"
+                     if len(ratio) else "")
+        print(f"dead band median {np.median(band) * 1e3:+.1f} mV, {band.min():+.3f} to {band.max():+.3f} V, "
+              f"{np.sum(abs(band) <= 0.01)} of {len(band)} axes within 0.01 V; hysteresis 0 on "
+              f"{np.sum(found == 0)} axes (true up to {true[found == 0].max(initial=0):.0f} Pa there){elsewhere}")
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the identification's fits)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def design_delay(text: str) -> float | str:
@@ -255,6 +296,7 @@ def main() -> None:
                         help="with --identified: fit the valves' dead band and the muscles' hysteresis too, and "
                         "compensate what was identified (in place of --design-dead-band, --design-hysteresis)")
     parser.add_argument("--experiment", type=float, default=12.0, help="[s] of each identification experiment")
+    parser.add_argument("--jobs", type=int, default=1, help="processes for the identification's fits")
     parser.add_argument("--design-dead-band", type=float,
                         help="[V] valve dead band compensated (default: the top of REALISTIC's range, as too "
                         "much compensation costs less than too little, docs/control.md; 0 with --no-effects)")
@@ -277,13 +319,14 @@ def main() -> None:
     design = design_params(args.design_params)
     on = "nominal plant.yaml" if args.design_params is None else args.design_params.name
     designed = f"designed on {on} for {'each plant its own delay' if own else f'{args.design_delay * 1e3:g} ms'}"
-    began, cpu = time.perf_counter(), time.process_time()
+    began, cpu = time.perf_counter(), cpu_seconds()
     designs = None
     if own:
         config = per_plant(config, mean_delays(plants))
     elif args.identified:
         valve_model = ValveModel(dead_band=True, hysteresis=True) if args.identify_valve else LINEAR
-        designs, delays, valves = identified(plants, effects, design, args.experiment, args.design_delay, valve_model)
+        designs, delays, valves = identified(plants, effects, design, args.experiment, args.design_delay, valve_model,
+                                              args.jobs)
         config = [replace(c, valve=compensated(c.valve, v)) for c, v in zip(per_plant(config, delays), valves,
                                                                              strict=True)]
         designed = (f"designed on each plant's identified parameters and delay ({args.experiment:g} s plate-only "
@@ -292,7 +335,7 @@ def main() -> None:
     compensating = ("" if args.identify_valve else
                     f", {args.design_dead_band:g} V dead band, {args.design_hysteresis:g} Pa hysteresis")
     m = measure(plants, effects, config, design, designs)
-    seconds, cpu = time.perf_counter() - began, time.process_time() - cpu
+    seconds, cpu = time.perf_counter() - began, cpu_seconds() - cpu
     table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
           f"{designed}{compensating}: {seconds:.0f} s wall, {cpu:.0f} s CPU, "
           f"load average {os.getloadavg()[0]:.2f} at the end", m)
