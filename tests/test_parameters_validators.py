@@ -303,14 +303,17 @@ def test_the_fail_safe_timeouts_fit_the_tables(timeout, delay):
             ControllerConfig.from_parameters(values)
 
 
-@settings(max_examples=30, deadline=None)
-@given(name=st.sampled_from(sorted(control_ranges.CONTROLLER)), factor=st.floats(1e-3, 1e3))
+@pytest.mark.parametrize("name", sorted(control_ranges.CONTROLLER))  # every one: a sample missed the lists
+@settings(max_examples=3, deadline=None)
+@given(factor=st.floats(1e-3, 1e3))
 def test_the_controller_config_enforces_the_ranges(name, factor):
     values = dict(CONTROLLER_VALUES)
     if name.startswith("lqr."):
         values[name] = [factor * 1e10] * (10 if name == "lqr.q" else 2)
     else:
-        values[name] = CONTROLLER_VALUES[name] * factor * 1e3 + 1e3  # beyond every upper bound
+        default = CONTROLLER_VALUES[name]
+        beyond = np.asarray(default, dtype=float) * factor * 1e3 + 1e3  # beyond every upper bound
+        values[name] = beyond.tolist() if isinstance(default, list) else float(beyond)
     bounds = control_ranges.CONTROLLER[name]
     if np.all(np.asarray(values[name]) <= bounds.high):
         return
