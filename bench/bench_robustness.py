@@ -62,6 +62,7 @@ from pamplate_control.control_loop import LoopDelays  # noqa: E402
 from pamplate_control.excitation import ExcitationConfig  # noqa: E402
 from pamplate_control.identification import (  # noqa: E402
     LINEAR,
+    LINEAR_ANGLE,
     ValveModel,
     combine,
     compensated,
@@ -123,21 +124,34 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
     """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
     ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
     (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
-    dead band and hysteresis), the controller designed on ``design`` holding the plate, the fits
+    dead band and hysteresis; repeated at half of it where the plate left the fits' linear range,
+    as ``identify`` advises), the controller designed on ``design`` holding the plate, the fits
     in ``jobs`` processes. A plant whose identification gives no overlay keeps ``design`` and
     ``fallback_delay`` [s]."""
     excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
-    recorded = excited_runs(plants.params, plants.effects if effects else None,
-                            Delay(plants.command_delay, plants.command_jitter), duration, plants.seed, design,
-                            excitation, ball=False, imu_config=IMU)
+    fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
+
+    def experiments(which, excitation):
+        recorded = excited_runs(which.params, which.effects if effects else None,
+                                Delay(which.command_delay, which.command_jitter), duration, which.seed, design,
+                                excitation, ball=False, imu_config=IMU)
+        with ProcessPoolExecutor(jobs) as pool:
+            return list(pool.map(fit, [r.recording for r in recorded]))
+
+    fits = experiments(plants, excitation)
+    # as identify's warning tells a user: the plate left the linear range, repeat with half the PRBS
+    again = [i for i, axes in enumerate(fits) if max(a.peak_angle for a in axes.values()) > LINEAR_ANGLE]
+    if again:
+        print(f"\nplants {', '.join(map(str, again))}: the plate left the linear range under the "
+              f"{excitation.amplitude:g} V PRBS; repeated with {excitation.amplitude / 2:g} V")
+        halved = replace(excitation, amplitude=excitation.amplitude / 2)
+        for i, axes in zip(again, experiments(plants.take(again), halved), strict=True):
+            fits[i] = axes
     designs, delays, valves, true_delays = [], [], [], mean_delays(plants)
     errors = {"gain": [], "delay": [], "dead_band": [], "hysteresis": []}  # identified against true, per axis
     print("\n| plant | loop gain x, y: identified / plant.yaml values | delay: identified / true [ms] | "
           "valve.* identified (true x, y) | warning |")
     print("| --- | --- | --- | --- | --- |")
-    fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
-    with ProcessPoolExecutor(jobs) as pool:
-        fits = list(pool.map(fit, [r.recording for r in recorded]))
     for i, axes in enumerate(fits):
         warnings = [w for axis in axes.values() for w in axis.warnings]
         try:

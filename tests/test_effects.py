@@ -145,6 +145,18 @@ def test_the_sampler_is_seeded_and_within_bounds():
     assert "seed 3" in a.describe(0, PARAMS)
 
 
+def test_taking_plants_keeps_each_plant_whole():
+    plants = sample_plants(PARAMS, 6, seed=3)
+    plants = replace(plants, effects=replace(plants.effects, dead_band=0.05))  # one for all: kept
+    some = plants.take([4, 1])
+    assert some.params == [plants.params[4], plants.params[1]]
+    np.testing.assert_array_equal(some.effects.hysteresis, plants.effects.hysteresis[:, [4, 1]])
+    assert some.effects.dead_band == 0.05
+    np.testing.assert_array_equal(some.command_delay, plants.command_delay[[4, 1]])
+    assert some.describe(0, PARAMS, delays=True) == plants.describe(4, PARAMS, delays=True).replace(
+        "plant 4", "plant 0")
+
+
 def test_the_valve_target_held_over_a_step_changes_nothing():
     """BatchPlant computes the valve's target once per held input; RK4 with it computed at
     every stage (derivatives_axis_first alone) gives the same states, bit for bit."""

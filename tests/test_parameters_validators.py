@@ -321,6 +321,15 @@ def test_the_controller_config_enforces_the_ranges(name, factor):
         ControllerConfig.from_parameters(values)
 
 
+def test_a_per_axis_parameter_given_one_number_is_refused_by_name():
+    # valve.* were one number for both axes until session 13: an old file says so, clearly
+    for value in (0.05, [0.05], [0.05, 0.05, 0.05], ["a", 0.0], [True, 0.0]):
+        with pytest.raises(ValueError, match=r"valve.dead_band must be a list of 2 numbers"):
+            ControllerConfig.from_parameters({**CONTROLLER_VALUES, "valve.dead_band": value})
+    config = ControllerConfig.from_parameters({**CONTROLLER_VALUES, "valve.dead_band": [0.05, 0.02]})
+    assert config.valve.dead_band == (0.05, 0.02)
+
+
 REFERENCE_VALUES = read_parameters(CONFIG / "reference.yaml", "reference")
 
 

@@ -114,6 +114,7 @@ class AxisIdentification:
     plate_fit: Fit  # plate rate [rad/s]
     ball_fit: Fit | None  # ball position [m]; None without a ball
     warnings: tuple[str, ...] = ()  # why the estimates may not hold
+    peak_angle: float = 0.0  # [rad] the plate's largest angle over the fit (beyond LINEAR_ANGLE: a warning)
 
 
 #: Estimate name -> unit.
@@ -431,7 +432,7 @@ def identify_axis(
     if lost > MAX_LOST_COMMANDS * len(steps):
         warnings += (f"axis {name}: {lost} gaps in the recorded valve commands (a recorder that lost messages?): "
                      f"the valve input between them is not known and the fit is not to be trusted",)
-    return AxisIdentification(name, estimates, plate, ball_fit, warnings)
+    return AxisIdentification(name, estimates, plate, ball_fit, warnings, peak)
 
 
 def identify(rec: Recording, **kwargs) -> dict[str, AxisIdentification]:
@@ -491,7 +492,8 @@ def compensated(base: ValveCompensation, valve: dict[str, tuple[Estimate, Estima
     return replace(base, **{name: tuple(float(e.value) for e in pair) for name, pair in valve.items()})
 
 
-def valve_estimates(estimates: dict[str, dict[str, Estimate]], valve_gain: float) -> dict[str, tuple[Estimate, ...]]:
+def valve_estimates(estimates: dict[str, dict[str, Estimate]],
+                    valve_gain: float) -> dict[str, tuple[Estimate, Estimate]]:
     """What controller.yaml ``valve.*`` can hold of each axis's identified dead band and
     hysteresis: the hysteresis and its width in Pa (h and w are in volts of q: times the
     overlay's valve gain), the hysteresis only where it is positive by twice its standard

@@ -60,7 +60,9 @@ def from_mapping(cls, prefix: str, values: Mapping[str, Any]):
             converted[name] = float(value)
         else:  # a vector: tuple[float, float] per axis (x, y), tuple[float, float, float] x y z
             length = kind.count("float")
-            vector = np.asarray(value, dtype=float) if isinstance(value, (list, tuple, np.ndarray)) else None
+            numbers = isinstance(value, (list, tuple, np.ndarray)) and all(
+                isinstance(v, (int, float, np.number)) and not isinstance(v, bool) for v in value)
+            vector = np.asarray(value, dtype=float) if numbers else None
             if vector is None or vector.shape != (length,):
                 raise ValueError(f"{where} must be a list of {length} numbers, got {value!r}")
             converted[name] = tuple(float(v) for v in vector)

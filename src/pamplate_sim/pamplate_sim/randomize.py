@@ -53,6 +53,13 @@ class RandomPlants:
     command_jitter: np.ndarray  # (N,) [s]
     sensor_delay: np.ndarray  # (N,) [s]
 
+    def take(self, indices) -> RandomPlants:
+        """Plants ``indices`` of these, in that order (the seed kept: it names the draw)."""
+        i = np.asarray(indices, dtype=int)
+        effects = replace(self.effects, **{name: getattr(self.effects, name)[:, i] for name in self.drawn_effects})
+        return RandomPlants(self.seed, [self.params[k] for k in i], effects, self.command_delay[i],
+                            self.command_jitter[i], self.sensor_delay[i])
+
     def describe(self, i: int, nominal: PlantParams, delays: bool = True) -> str:
         """One line naming plant ``i``: its seed and how it differs from ``nominal`` (and its delays)."""
         p = self.params[i]
