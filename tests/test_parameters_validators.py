@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import replace
 
@@ -199,7 +200,8 @@ def test_keys_apply_as_rcl_matches_them(ns, name):
 
 @given(ns=namespace, name=token, other=token)
 def test_a_file_must_hold_a_section_for_the_node(ns, name, other):
-    assume(other != name)
+    # a key like this node's ('___' for '__') is reported as a typo: test_a_wrong_node_key_is_named
+    assume(not difflib.get_close_matches(other, [name], n=1, cutoff=0.75))
     fqn = f"{ns}/{name}"
     check_sections({"a.yaml": {"/**": {}}, "b.yaml": {node_key(name): {}, node_key(other): {}}}, fqn)
     with pytest.raises(ValueError, match=f"b.yaml has no section for node {fqn}|does not apply to node {fqn}"):
