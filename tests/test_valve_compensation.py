@@ -12,7 +12,7 @@ from pamplate_control.valve_compensation import (
     HysteresisCompensator,
     bouc_wen_step,
 )
-from pamplate_sim.effects import hysteresis_rate
+from pamplate_sim.effects import hysteresis_rate, valve_opening
 from pamplate_sim.plant import load_plant_params
 from ros_processes import CONFIG
 from scipy.integrate import solve_ivp
@@ -51,8 +51,7 @@ def effective_pressure_error(opening) -> float:
     hysteresis, both axes, the valves opened to ``opening(compensator, t, u)``; the design dp is
     the lag of K_v u the law's model assumes."""
     kv, tau = PARAMS.valve_gain, PARAMS.valve_time_constant
-    compensator = HysteresisCompensator(HYSTERETIC,
-                                        kv, tau)
+    compensator = HysteresisCompensator(HYSTERETIC, kv, tau)
     terms = SimpleNamespace(hysteresis_width=WIDTH)
     rng = np.random.default_rng(0)
     plant, design, worst = np.zeros(4), np.zeros(2), 0.0
@@ -85,8 +84,7 @@ def test_the_compensated_muscles_act_as_the_design_model_s():
 
 
 def test_a_settled_pressure_is_held_and_a_saturated_hysteresis_is_offset():
-    compensator = HysteresisCompensator(HYSTERETIC,
-                                        PARAMS.valve_gain, PARAMS.valve_time_constant)
+    compensator = HysteresisCompensator(HYSTERETIC, PARAMS.valve_gain, PARAMS.valve_time_constant)
     compensator.sent(0.0, np.array([0.5, -0.5]))
     compensator.advance(2.0)  # 40 time constants: dp at K_v u, z 1 - exp(-K_v u / W) its way
     dp, z = compensator.dp.copy(), compensator.z.copy()
@@ -114,7 +112,7 @@ def test_dead_band_compensation_inverts_the_dead_band_outside_its_smoothing():
     np.testing.assert_allclose(sent[:, 0], [-0.6, -0.12, -0.06, 0.0, 0.06, 0.4])
     np.testing.assert_array_equal(sent[:, 0], sent[:, 1])
     # what a valve with that dead band opens: the command, outside the ramp
-    opening = np.sign(sent) * np.maximum(np.abs(sent) - 0.1, 0.0)
+    opening = valve_opening(sent, 0.1)
     np.testing.assert_allclose(opening[[0, 1, 5]], u[[0, 1, 5]])
     np.testing.assert_array_equal(NO_COMPENSATION.voltage(u), u)
     with pytest.raises(ValueError, match="dead_band_smoothing"):
