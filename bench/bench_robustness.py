@@ -77,7 +77,11 @@ from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
 
 PARAMS = load_plant_params(ROOT / "config" / "plant.yaml")
 TOUCH, IMU = load_sensor_configs(ROOT / "config" / "simulator.yaml")
-SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 4.0, 10.0, 4.0
+#: [s] the run from 10 cm lasts four times the settling target, so that its last second (the
+#: steady state) is past the transient: over 3-4 s the identified designs were still closing in
+#: (median 1.2 mm, 0.25 mm over 7-8 s: docs/control.md). EARLY is that earlier window, kept as a row.
+SETTLE_SECONDS, CIRCLE_SECONDS, CIRCLE_FROM = 8.0, 10.0, 4.0
+EARLY = (3.0, 4.0)
 BAND = 0.005  # [m] settled: within 5 mm from then on
 STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last second
 #: [Pa] hysteresis compensated for plants drawing 0-15 kPa: too much is a relay that pushes
@@ -261,6 +265,7 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
     outside = e > BAND
     last_out = np.array([settle.t[np.flatnonzero(col)[-1]] if col.any() else 0.0 for col in outside.T])
     late = settle.t >= SETTLE_SECONDS - 1.0
+    early = (settle.t >= EARLY[0]) & (settle.t < EARLY[1])
     circle = Circle(0.0, 0.0, 0.1, 10.0)
     on_circle = np.zeros(10)
     on_circle[[0, 2]], on_circle[[1, 3]] = circle.sample(0.0)[:2]
@@ -272,6 +277,7 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
         "settling": np.where(stable, last_out, np.inf),
         "circle": np.where(stable, np.sqrt(np.mean(ec**2, axis=0)), np.inf),
         "steady": np.where(stable, e[late].mean(axis=0), np.inf),
+        "early": np.where(stable, e[early].mean(axis=0), np.inf),
         "end_stop": settle.touched_end_stop | tracked.touched_end_stop,
     }
 
@@ -287,7 +293,8 @@ def table(label: str, m: dict[str, np.ndarray]) -> None:
     print(f"| stabilised | {m['stable'].sum()} of {n} ({100 * m['stable'].mean():.0f} %) | 100 % |")
     print(f"| settling from 10 cm (to 5 mm) | {stat(m['settling'], 1, 's')} | worst <= 2.0 s |")
     print(f"| circle RMS (10 cm, 10 s) | {stat(m['circle'], 1e3, 'mm')} | worst <= 3 mm |")
-    print(f"| steady-state error (last 1 s) | {stat(m['steady'], 1e3, 'mm')} | <= 0.5 mm |")
+    print(f"| steady-state error (last 1 s of {SETTLE_SECONDS:g} s) | {stat(m['steady'], 1e3, 'mm')} | <= 0.5 mm |")
+    print(f"| mean error {EARLY[0]:g}-{EARLY[1]:g} s (earlier tables' window) | {stat(m['early'], 1e3, 'mm')} | |")
     print(f"| plate touched an end stop | {m['end_stop'].sum()} of {n} | |")
     failed = np.flatnonzero(~m["stable"])
     if failed.size:
