@@ -283,10 +283,14 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
 
 
 def table(label: str, m: dict[str, np.ndarray]) -> None:
-    def stat(values, scale, unit):
-        return f"{np.median(values) * scale:.2f} / {np.max(values) * scale:.2f} {unit}"
+    n, kept = m["stable"].size, m["stable"]
 
-    n = m["stable"].size
+    def stat(values, scale, unit):
+        text = f"{np.median(values) * scale:.2f} / {np.max(values) * scale:.2f} {unit}"
+        if kept.any() and not kept.all():  # a lost plant's worst is infinite: say the kept ones' too
+            text += f" ({np.max(values[kept]) * scale:.2f} over the {kept.sum()} stabilised)"
+        return text
+
     print(f"\n### {label}\n")
     print("| metric | median / worst | target |")
     print("| --- | ---: | --- |")
