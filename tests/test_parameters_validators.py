@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import replace
 
@@ -28,6 +27,7 @@ from pamplate_runtime.params_files import (
     check_sections,
     key_applies,
     kind,
+    looks_meant_for,
     nearest,
     node_key,
     params_file_paths,
@@ -201,7 +201,7 @@ def test_keys_apply_as_rcl_matches_them(ns, name):
 @given(ns=namespace, name=token, other=token)
 def test_a_file_must_hold_a_section_for_the_node(ns, name, other):
     # a key like this node's ('___' for '__') is reported as a typo: test_a_wrong_node_key_is_named
-    assume(not difflib.get_close_matches(other, [name], n=1, cutoff=0.75))
+    assume(not looks_meant_for(other, name))
     fqn = f"{ns}/{name}"
     check_sections({"a.yaml": {"/**": {}}, "b.yaml": {node_key(name): {}, node_key(other): {}}}, fqn)
     with pytest.raises(ValueError, match=f"b.yaml has no section for node {fqn}|does not apply to node {fqn}"):

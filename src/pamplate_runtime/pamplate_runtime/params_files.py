@@ -86,6 +86,13 @@ def key_applies(key: str, fully_qualified_name: str) -> bool:
     return re.fullmatch(pattern, fully_qualified_name) is not None
 
 
+def looks_meant_for(key: str, name: str) -> bool:
+    """Whether the last name token of section ``key`` looks like the node name ``name``
+    (the same, or a typo of it: ``contoller``)."""
+    last = key.rstrip("/").rsplit("/", 1)[-1]
+    return bool(difflib.get_close_matches(last, [name], n=1, cutoff=0.75))
+
+
 def check_sections(files: Mapping[str, Mapping[str, Mapping[str, Any]]], fully_qualified_name: str) -> None:
     """Each file given must hold a section for this node, and no key that looks meant for it
     but does not apply (``contoller``, or ``controller`` when the node runs in a namespace)."""
@@ -94,9 +101,9 @@ def check_sections(files: Mapping[str, Mapping[str, Mapping[str, Any]]], fully_q
         for key in sections:
             if key_applies(key, fully_qualified_name):
                 continue
-            last = key.rstrip("/").rsplit("/", 1)[-1]
-            if difflib.get_close_matches(last, [name], n=1, cutoff=0.75):
-                hint = f"'/**/{name}'" if last == name else f"'{name}' (or '/**/{name}' in any namespace)"
+            if looks_meant_for(key, name):
+                same = key.rstrip("/").rsplit("/", 1)[-1] == name
+                hint = f"'/**/{name}'" if same else f"'{name}' (or '/**/{name}' in any namespace)"
                 raise ValueError(f"params file {path}: key {key!r} does not apply to node {fully_qualified_name}; "
                                  f"did you mean {hint}?")
         if not any(key_applies(key, fully_qualified_name) for key in sections):
