@@ -62,7 +62,6 @@ from pamplate_control.control_loop import LoopDelays  # noqa: E402
 from pamplate_control.excitation import ExcitationConfig  # noqa: E402
 from pamplate_control.identification import (  # noqa: E402
     LINEAR,
-    LINEAR_ANGLE,
     ValveModel,
     combine,
     compensated,
@@ -128,12 +127,13 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
     """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
     ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
     (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
-    dead band and hysteresis; repeated at half of it where the plate left the fits' linear range,
-    as ``identify`` advises), the controller designed on ``design`` holding the plate, the fits
-    in ``jobs`` processes. A plant whose identification gives no overlay keeps ``design`` and
+    dead band and hysteresis; repeated at half of it where the plate left the fits' linear range
+    or the gyro clipped, as ``identify`` advises), the controller designed on ``design`` holding
+    the plate, the fits in ``jobs`` processes. A plant whose identification gives no overlay keeps ``design`` and
     ``fallback_delay`` [s]."""
     excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
-    fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model)
+    fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model,
+                            gyro_range=IMU.gyro_full_scale)
 
     def experiments(which, excitation):
         recorded = excited_runs(which.params, which.effects if effects else None,
@@ -143,11 +143,12 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
             return list(pool.map(fit, [r.recording for r in recorded]))
 
     fits = experiments(plants, excitation)
-    # as identify's warning tells a user: the plate left the linear range, repeat with half the PRBS
-    again = [i for i, axes in enumerate(fits) if max(a.peak_angle for a in axes.values()) > LINEAR_ANGLE]
+    # as identify's warning tells a user: the plate left the linear range or the gyro clipped,
+    # repeat with half the PRBS
+    again = [i for i, axes in enumerate(fits) if any(a.excitation_too_large for a in axes.values())]
     if again:
-        print(f"\nplants {', '.join(map(str, again))}: the plate left the linear range under the "
-              f"{excitation.amplitude:g} V PRBS; repeated with {excitation.amplitude / 2:g} V")
+        print(f"\nplants {', '.join(map(str, again))}: the plate left the linear range or the gyro clipped under "
+              f"the {excitation.amplitude:g} V PRBS; repeated with {excitation.amplitude / 2:g} V")
         halved = replace(excitation, amplitude=excitation.amplitude / 2)
         for i, axes in zip(again, experiments(plants.take(again), halved), strict=True):
             fits[i] = axes

@@ -30,9 +30,11 @@ from identification_runs import (
     NOMINAL,
     controller,
     excited_run,
+    excited_runs,
     random_plant,
     settle_and_rms,
 )
+from pamplate_control.closed_loop import Delay
 from pamplate_control.config import design
 from pamplate_control.excitation import ExcitationConfig, ExcitedLaw, prbs
 from pamplate_control.failsafe import MODE_ACTIVE
@@ -209,6 +211,26 @@ def test_an_experiment_beyond_the_linear_range_is_flagged():
     assert any("linear range" in w for w in result["x"].warnings)
 
 
+def test_an_experiment_that_clips_the_gyro_is_flagged():
+    """The plate-only experiment read by a gyro of 1.5 rad/s full scale (the MPU6050's is 4.37): the
+    y axis's rate (2.0 rad/s at its peak) clips on a few per cent of the samples, the x axis's
+    (0.7 rad/s) never. The identification says so on y alone, and only when told the range. (On
+    the benchmark's plant 177 at the 0.2 V PRBS, 4 % clipped samples put the delay at 42 ms for
+    a true 16 ms.)"""
+    plant = random_plant(SEEDS[0])
+    imu = replace(plant.imu, gyro_lsb_per_dps=IMU.gyro_lsb_per_dps * IMU.gyro_full_scale / 1.5)
+    recorded = excited_runs([plant.params], plant.effects, Delay(plant.command_delay), DURATION, SEEDS[0],
+                            ball=False, imu_config=imu)[0]
+    clipped = np.abs(recorded.recording.gyro) >= imu.gyro_full_scale
+    assert clipped[:, 0].any() and not clipped[:, 1].any()  # angular_velocity.x is the y axis's
+    result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, gyro_range=imu.gyro_full_scale)
+    assert result["y"].gyro_clipped > 0 and result["y"].excitation_too_large
+    assert any("full scale" in w for w in result["y"].warnings)
+    assert result["x"].gyro_clipped == 0 and not result["x"].excitation_too_large and not result["x"].warnings
+    blind = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
+    assert not blind["y"].warnings and not blind["y"].excitation_too_large
+
+
 def test_a_bag_that_lost_commands_is_flagged():
     """Every 20th command missing (a recorder that dropped messages): the input between the
     others is not known, and the identification says so."""
@@ -251,7 +273,13 @@ def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
     assert identified["x"]["rolling_gain"]["value"] == pytest.approx(ROLLING_GAIN, rel=TOLERANCE["rolling_gain"])
     assert math.isfinite(identified["y"]["level_offset"]["std"])
     assert (out / "fit-0-x.png").stat().st_size > 10_000
-    assert "![](fit-0-y.png)" in (out / "identification.md").read_text()
+    report = (out / "identification.md").read_text()
+    assert "![](fit-0-y.png)" in report
+    assert "full scale" not in report  # the installed simulator.yaml's range: 4.37 rad/s, not reached
+    peak = np.abs(recorded.recording.gyro[:, 0]).max()  # the y axis's rate
+    assert main([str(bag), "--out", str(tmp_path / "clipped"), "--gyro-cutoff", str(IMU.lowpass_cutoff),
+                 "--gyro-range", str(peak)]) == 0
+    assert "axis y: the gyro read its full scale" in (tmp_path / "clipped" / "identification.md").read_text()
 
 
 def test_the_identify_tool_combines_a_plate_bag_with_a_ball_bag(tmp_path):

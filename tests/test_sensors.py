@@ -133,6 +133,7 @@ def test_ranges_saturate(params, configs):
     s = states(1, tyd=10.0)
     reading = model.sample(s, states(1, txd=1000.0), 0.005)  # 50 m/s^2 along x at the sensor
     assert reading.gyro[0, 0] == pytest.approx(math.radians(32767 / 131))  # +-250 deg/s
+    assert reading.gyro[0, 0] == pytest.approx(model.config.gyro_full_scale, rel=1e-12)
     assert reading.accel[0, 0] == pytest.approx(32767 / 16384 * STANDARD_GRAVITY)  # +-2 g
 
 

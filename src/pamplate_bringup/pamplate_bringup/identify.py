@@ -21,6 +21,7 @@ the estimates of several bags are combined by their variances, and DIR gets:
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from pamplate_control.identification import (
     plant_overlay,
 )
 from pamplate_sim.plant import PlantParams, load_plant_params
+from pamplate_sim.sensors import ImuConfig, load_sensor_configs
 
 from pamplate_bringup.experiment_data import ExperimentData
 
@@ -66,10 +68,9 @@ def installed_config(name: str) -> Path:
     return Path(get_package_share_directory("pamplate_bringup")) / "config" / name
 
 
-def gyro_cutoff(simulator_yaml: Path) -> float:
-    """imu.lowpass_cutoff [Hz] of a simulator.yaml (the driver configures the MPU6050 alike)."""
-    document = yaml.safe_load(simulator_yaml.read_text())
-    return float(document["/**/simulator"]["ros__parameters"]["imu"]["lowpass_cutoff"])
+def installed_imu() -> ImuConfig:
+    """The IMU of the installed simulator.yaml (the driver configures the MPU6050 alike)."""
+    return load_sensor_configs(installed_config("simulator.yaml"))[1]
 
 
 def _comment(name: str, estimate: Estimate) -> str:
@@ -149,7 +150,8 @@ class Written:
 
 
 def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff: float,
-                         window: float = 1.0, valve_model: ValveModel = LINEAR) -> Written:
+                         window: float = 1.0, valve_model: ValveModel = LINEAR,
+                         gyro_range: float = math.inf) -> Written:
     from pamplate_bringup.bag_reader import read_bag
 
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +159,7 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
     for i, bag in enumerate(bags):
         data, _ = read_bag(bag)
         result = identify(recording(data), neutral=base.valve_neutral_voltage, gravity=base.gravity,
-                          gyro_cutoff=cutoff, window=window, valve_model=valve_model)
+                          gyro_cutoff=cutoff, window=window, valve_model=valve_model, gyro_range=gyro_range)
         results.append(result)
         for axis, r in result.items():
             figure = out / f"fit-{i}-{axis}.png"
@@ -205,17 +207,24 @@ def main(argv=None) -> int:
     p.add_argument("--plant", type=Path, help="plant.yaml to start from (default: the installed config/plant.yaml)")
     p.add_argument("--gyro-cutoff", type=float,
                    help="[Hz] the IMU's low-pass (default: imu.lowpass_cutoff of the installed simulator.yaml)")
+    p.add_argument("--gyro-range", type=float,
+                   help="[rad/s] the gyro's full scale, where it clips (default: that of imu.gyro_lsb_per_dps of the "
+                   "installed simulator.yaml)")
     p.add_argument("--window", type=float, default=1.0, help="[s] fit window (each with its own initial state)")
     p.add_argument("--dead-band", action="store_true", help="fit the valve's dead band too (controller.yaml valve.*)")
     p.add_argument("--hysteresis", action="store_true",
                    help="fit the muscles' hysteresis too (Bouc-Wen; controller.yaml valve.*)")
     args = p.parse_args(argv)
     base = load_plant_params(args.plant or installed_config("plant.yaml"))
-    cutoff = args.gyro_cutoff if args.gyro_cutoff is not None else gyro_cutoff(installed_config("simulator.yaml"))
+    if args.gyro_cutoff is None or args.gyro_range is None:
+        imu = installed_imu()
+        args.gyro_cutoff = imu.lowpass_cutoff if args.gyro_cutoff is None else args.gyro_cutoff
+        args.gyro_range = imu.gyro_full_scale if args.gyro_range is None else args.gyro_range
     out = args.out or args.bag[0].resolve().parent.parent / "identified"
     try:
-        written = write_identification(args.bag, out, base, cutoff, args.window,
-                                       ValveModel(dead_band=args.dead_band, hysteresis=args.hysteresis))
+        written = write_identification(args.bag, out, base, args.gyro_cutoff, args.window,
+                                       ValveModel(dead_band=args.dead_band, hysteresis=args.hysteresis),
+                                       args.gyro_range)
     except ValueError as error:
         print(f"identify: {error}")
         return 1

@@ -59,6 +59,9 @@ DELAY_BOUNDS = (0.0, 0.1)
 SETTLE = 0.5
 #: [rad] beyond this plate angle the linear model the fits assume is off (reference.yaml's limit).
 LINEAR_ANGLE = 0.1
+#: A gyro reading within this fraction of the gyro's full scale is taken as clipped: the driver's
+#: rest-bias calibration moves the register's limit by its bias (MPU6050: up to ~1 %).
+GYRO_CLIP_MARGIN = 0.01
 #: Fraction of the command intervals that may be gaps (longer than 1.5 periods) before a warning.
 MAX_LOST_COMMANDS = 0.01
 #: Starting points of the (tau_v, d) search: the cost can have local minima in d.
@@ -115,6 +118,12 @@ class AxisIdentification:
     ball_fit: Fit | None  # ball position [m]; None without a ball
     warnings: tuple[str, ...] = ()  # why the estimates may not hold
     peak_angle: float = 0.0  # [rad] the plate's largest angle over the fit (beyond LINEAR_ANGLE: a warning)
+    gyro_clipped: int = 0  # samples of the fit at the gyro's full scale (any: a warning)
+
+    @property
+    def excitation_too_large(self) -> bool:
+        """The plate left the linear range or the gyro clipped: repeat with a smaller excitation."""
+        return self.peak_angle > LINEAR_ANGLE or self.gyro_clipped > 0
 
 
 #: Estimate name -> unit.
@@ -380,9 +389,12 @@ def identify_axis(
     start: float = -math.inf,
     end: float = math.inf,
     valve_model: ValveModel = LINEAR,
+    gyro_range: float = math.inf,
 ) -> AxisIdentification:
     """Estimates of one axis (``"x"`` or ``"y"``); ``gyro_cutoff`` [Hz] the IMU's low-pass
-    (simulator.yaml ``imu.lowpass_cutoff``; 0: none), put into the model. The fits use the
+    (simulator.yaml ``imu.lowpass_cutoff``; 0: none), put into the model; ``gyro_range``
+    [rad/s] the gyro's full scale (ImuConfig.gyro_full_scale): a rate read at it was clipped,
+    and the fits, which take the reading for the rate, are off. The fits use the
     samples from ``start`` to ``end`` [s], and not the first :data:`SETTLE` seconds of
     commands (the valve lag starts from rest at the first command)."""
     index, gyro_component, sign, accel_component = AXES[name]
@@ -427,12 +439,17 @@ def identify_axis(
     warnings = () if peak <= LINEAR_ANGLE else (
         f"axis {name}: the plate reached {peak:.3f} rad, beyond the linear range ({LINEAR_ANGLE} rad) the fits "
         f"assume: lower excitation.amplitude, or set delay.command to a better guess, and repeat",)
+    clipped = int(np.count_nonzero(np.abs(rec.gyro[rows, gyro_component]) >= (1 - GYRO_CLIP_MARGIN) * gyro_range))
+    if clipped:
+        warnings += (f"axis {name}: the gyro read its full scale ({gyro_range:.3g} rad/s) on {clipped} of "
+                     f"{rows.sum()} samples: the rate was clipped there and the fits are off: lower "
+                     f"excitation.amplitude and repeat",)
     steps = np.diff(rec.valve_t)
     lost = int(np.count_nonzero(steps > 1.5 * np.median(steps)))
     if lost > MAX_LOST_COMMANDS * len(steps):
         warnings += (f"axis {name}: {lost} gaps in the recorded valve commands (a recorder that lost messages?): "
                      f"the valve input between them is not known and the fit is not to be trusted",)
-    return AxisIdentification(name, estimates, plate, ball_fit, warnings, peak)
+    return AxisIdentification(name, estimates, plate, ball_fit, warnings, peak, clipped)
 
 
 def identify(rec: Recording, **kwargs) -> dict[str, AxisIdentification]:

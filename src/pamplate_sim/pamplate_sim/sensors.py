@@ -86,6 +86,11 @@ class ImuConfig:
     def from_mapping(cls, values: Mapping[str, Any]) -> ImuConfig:
         return from_mapping(cls, "imu", values)
 
+    @property
+    def gyro_full_scale(self) -> float:
+        """[rad/s] the largest rate the 16-bit gyro register reads: faster reads as this."""
+        return math.radians(32767 / self.gyro_lsb_per_dps)
+
 
 def load_sensor_configs(path: str | Path | None = None, node: str = "simulator") -> tuple[TouchscreenConfig, ImuConfig]:
     """``touchscreen:`` and ``imu:`` from a ROS parameters file (``<node>: ros__parameters:``).
