@@ -115,7 +115,7 @@ def test_no_dead_band_or_hysteresis_is_found_where_there_is_none():
         assert overlay.valve["hysteresis"][axis].value < 0.05 * HYSTERESIS
 
 
-def test_valve_yaml_takes_each_axis_s_dead_band_and_only_a_significant_invertible_hysteresis():
+def test_valve_yaml_takes_each_axis_s_dead_band_and_only_a_positive_invertible_hysteresis():
     def axes(dead_band, h, h_std, w):
         return {"dead_band": Estimate(dead_band, 1e-3), "hysteresis": Estimate(h, h_std),
                 "hysteresis_width": Estimate(w, 1e-3)}
@@ -127,9 +127,12 @@ def test_valve_yaml_takes_each_axis_s_dead_band_and_only_a_significant_invertibl
     assert values(valve, "dead_band") == [0.02, 0.08]
     assert values(valve, "hysteresis") == pytest.approx([1e4, 5e3])
     assert values(valve, "hysteresis_width") == pytest.approx([1.5e4, 1.5e4])
-    # x not positive by 2 std, y not below its width (no inverse): neither compensated
-    valve = valve_estimates({"x": axes(0.0, 0.002, 2e-3, 0.15), "y": axes(0.0, 0.2, 1e-3, 0.15)}, 1e5)
+    # x not positive, y not below its width (no inverse): neither compensated
+    valve = valve_estimates({"x": axes(0.0, -0.002, 2e-3, 0.15), "y": axes(0.0, 0.2, 1e-3, 0.15)}, 1e5)
     assert values(valve, "hysteresis") == [0.0, 0.0]
+    # positive by less than 2 std: compensated all the same (too little costs more than too much)
+    valve = valve_estimates({"x": axes(0.0, 0.002, 2e-3, 0.15), "y": axes(0.0, 0.002, 1e-3, 0.15)}, 1e5)
+    assert values(valve, "hysteresis") == pytest.approx([200.0, 200.0])
     assert valve_estimates({n: {} for n in AXES}, 1e5) == {}  # the linear model: nothing to say
 
 

@@ -513,8 +513,11 @@ def valve_estimates(estimates: dict[str, dict[str, Estimate]],
                     valve_gain: float) -> dict[str, tuple[Estimate, Estimate]]:
     """What controller.yaml ``valve.*`` can hold of each axis's identified dead band and
     hysteresis: the hysteresis and its width in Pa (h and w are in volts of q: times the
-    overlay's valve gain), the hysteresis only where it is positive by twice its standard
-    deviation and below its width (0 otherwise: no inverse, or nothing to compensate)."""
+    overlay's valve gain), the hysteresis where it is positive and below its width (0 otherwise:
+    nothing to compensate, or no inverse). Positive, not positive by twice its standard
+    deviation: a hysteresis left uncompensated costs more than one compensated in excess
+    (docs/control.md, session 15: plant 56's 15 kPa on x left uncompensated held the ball in a
+    10 mm limit cycle; compensated as identified, it settled in 2.4 s)."""
     per_axis = [estimates[n] for n in AXES]
     valve = {}
     if all("dead_band" in e for e in per_axis):
@@ -523,8 +526,8 @@ def valve_estimates(estimates: dict[str, dict[str, Estimate]],
         hysteresis, width = [], []
         for e in per_axis:
             h, w = e["hysteresis"], e["hysteresis_width"]
-            significant = h.value > 2 * h.std and h.value < w.value
-            hysteresis.append(Estimate(h.value * valve_gain if significant else 0.0, h.std * valve_gain))
+            invertible = 0.0 < h.value < w.value
+            hysteresis.append(Estimate(h.value * valve_gain if invertible else 0.0, h.std * valve_gain))
             width.append(Estimate(w.value * valve_gain, w.std * valve_gain))
         valve["hysteresis"], valve["hysteresis_width"] = tuple(hysteresis), tuple(width)
     return valve
