@@ -23,6 +23,8 @@ RESET_CAUSES = {1: "power-on", 2: "reset pin (port opened)", 4: "brown-out", 8: 
 #: [s] a repeated firmware fault (or watchdog neutral) is logged at most this often, per kind.
 WARNING_PERIOD = 5.0
 _HALF_U32 = 1 << 31
+#: The MPU6050's 16-bit gyro register: a rate beyond its range reads as one of these.
+GYRO_REGISTER_LIMITS = (-32768, 32767)
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,8 @@ class Bridge:
         self.faults: Counter[str] = Counter()
         self.sensor_frames = 0
         self.imu_invalid = 0
+        self.gyro_clipped = 0  # IMU samples with a gyro axis at its register's limit
+        self._gyro_clipped_mark = 0  # gyro_clipped at the last diagnostics report
         self.restarts_detected = 0  # firmware restarts seen without their HELLO
         self._clock_ns, self._touch, self._imu, self._log = clock_ns, publish_touch, publish_imu, log
         self._throttle = Throttle(WARNING_PERIOD)
@@ -174,8 +178,13 @@ class Bridge:
         if not frame.imu_valid:
             self.imu_invalid += 1  # a failed I2C read: no IMU sample rather than a wrong one
             return
+        gyro = (frame.gyro_x, frame.gyro_y, frame.gyro_z)
+        if any(raw in GYRO_REGISTER_LIMITS for raw in gyro):
+            self.gyro_clipped += 1  # published all the same: the rate is at least this
+            self._warn("gyro clipped", "gyro at its full scale: the plate turns faster than the MPU6050's range, "
+                       "its rate reads as the range (the estimator and an identification are off)")
         self._imu(ImuSample(self.clock.to_host_ns(frame.imu_time_us),
-                            self.imu.angular_velocity((frame.gyro_x, frame.gyro_y, frame.gyro_z)),
+                            self.imu.angular_velocity(gyro),
                             self.imu.linear_acceleration((frame.accel_x, frame.accel_y, frame.accel_z))))
 
     # Diagnostics ------------------------------------------------------------------
@@ -185,6 +194,7 @@ class Bridge:
         then, frames_then = self._rate_mark
         self._rate_mark = (now, self.sensor_frames)
         rate = (self.sensor_frames - frames_then) / max((now - then) * 1e-9, 1e-9)
+        clipped, self._gyro_clipped_mark = self.gyro_clipped - self._gyro_clipped_mark, self.gyro_clipped
         (frames, firmware_us), (frames_before, firmware_us_before) = self._last_sensor, self._firmware_rate_mark
         self._firmware_rate_mark = (frames, firmware_us)
         span = (firmware_us - firmware_us_before) * 1e-6  # [s] negative after a restart
@@ -209,6 +219,7 @@ class Bridge:
             ("device resets", str(link.device_resets)),
             ("device restarts without HELLO", str(self.restarts_detected)),
             ("imu read failures", str(self.imu_invalid)),
+            ("gyro readings at full scale", str(self.gyro_clipped)),
             ("commands sent", str(link.commands_written)),
             ("command age at write [ms] (last / max)", f"{out.last_age_ns / 1e6:.1f} / {out.max_age_ns / 1e6:.1f}"),
             ("command echo after write [ms] (last / max)",
@@ -241,6 +252,8 @@ class Bridge:
             level, message = 1, f"sensor rate {rate:.0f} Hz below {expected:.0f} Hz"
         elif status is not None and status.fault_flags:
             level, message = 1, "firmware reports faults"
+        elif clipped:
+            level, message = 1, f"gyro at its full scale on {clipped} samples"
         else:
             level, message = 0, "streaming"
         return Report(level, message, tuple(values))
