@@ -129,8 +129,8 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
     (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
     dead band and hysteresis; repeated at half of it where the plate left the fits' linear range
     or the gyro clipped, as ``identify`` advises), the controller designed on ``design`` holding
-    the plate, the fits in ``jobs`` processes. A plant whose identification gives no overlay keeps ``design`` and
-    ``fallback_delay`` [s]."""
+    the plate, the fits in ``jobs`` processes. A plant whose identification gives no overlay
+    keeps ``design`` and ``fallback_delay`` [s]."""
     excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
     fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model,
                             gyro_range=IMU.gyro_full_scale)
