@@ -230,20 +230,25 @@ def run_with_joins(
     domain = int(env["ROS_DOMAIN_ID"])
     run = JoinRun()
     context, node = _monitor(run, domain, env)
-    nodes = [start(pkg, exe, env=env, log=log_dir / f"{exe}.log") for pkg, exe in NODES]
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     done = threading.Event()
-    spinner = threading.Thread(target=lambda: _spin(executor, done), daemon=True)
-    spinner.start()
-    sampler = threading.Thread(target=_sample_steal, args=(run.steal, done), daemon=True)
-    sampler.start()
-    if realtime_monitor:
-        with contextlib.suppress(PermissionError):
-            for thread in os.listdir("/proc/self/task"):
-                os.sched_setscheduler(int(thread), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
+    nodes: list[subprocess.Popen] = []
+    threads: list[threading.Thread] = []
     joiners: list[subprocess.Popen] = []
+    # Every node is the finally's to stop from the moment it exists: a run cut short (SIGTERM
+    # from the pool) between starting the nodes and the try left all three running (load 3).
     try:
+        for pkg, exe in NODES:
+            nodes.append(start(pkg, exe, env=env, log=log_dir / f"{exe}.log"))
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        threads += [threading.Thread(target=lambda: _spin(executor, done), daemon=True),
+                    threading.Thread(target=_sample_steal, args=(run.steal, done), daemon=True)]
+        for thread in threads:
+            thread.start()
+        if realtime_monitor:
+            with contextlib.suppress(PermissionError):
+                for thread in os.listdir("/proc/self/task"):
+                    os.sched_setscheduler(int(thread), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
         if not wait_for(lambda: 1 in run.modes, STARTUP):  # 90 s ran out at load 23
             raise AssertionError("the controller never became active: " + (log_dir / "controller.log").read_text())
         first = len(run.touch), len(run.imu), len(run.ticks)
@@ -262,14 +267,16 @@ def run_with_joins(
             run.answered += p.wait(answer_timeout + 60) == 0
         time.sleep(1.5)  # one more diagnostics message of the simulator
     finally:
-        for p in joiners:
-            p.kill()
-        done.set()
-        spinner.join()
-        sampler.join()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-        codes = [stop(p) for p in nodes]
+        try:
+            for p in joiners:
+                p.kill()
+            done.set()
+            for thread in threads:
+                thread.join()
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+        finally:
+            codes = [stop(p) for p in nodes]
     del run.touch[: first[0]], run.imu[: first[1]], run.ticks[: first[2]], run.modes[: first[2]]
     assert codes == [0, 0, 0], codes
     return run
