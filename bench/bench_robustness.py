@@ -301,6 +301,10 @@ def table(label: str, m: dict[str, np.ndarray]) -> None:
     print(f"| steady-state error (last 1 s of {SETTLE_SECONDS:g} s) | {stat(m['steady'], 1e3, 'mm')} | <= 0.5 mm |")
     print(f"| mean error {EARLY[0]:g}-{EARLY[1]:g} s (earlier tables' window) | {stat(m['early'], 1e3, 'mm')} | |")
     print(f"| plate touched an end stop | {m['end_stop'].sum()} of {n} | |")
+    if kept.any():  # which plants to look at next
+        worst = {name: int(np.flatnonzero(kept)[np.argmax(m[name][kept])]) for name in ("settling", "circle", "steady")}
+        print(f"\nworst of the stabilised: settling plant {worst['settling']}, circle RMS plant {worst['circle']}, "
+              f"steady state plant {worst['steady']}")
     failed = np.flatnonzero(~m["stable"])
     if failed.size:
         print(f"\nnot stabilised: plants {', '.join(map(str, failed[:20]))}{' ...' if failed.size > 20 else ''}")
