@@ -92,31 +92,6 @@ def test_a_boundary_at_which_a_reference_is_due_waits_for_it_too():
     assert lock.references_late == 1 and lock.stalls == 0
 
 
-def test_the_first_set_point_is_waited_for_as_long_as_an_answer_once():
-    """It comes from the reference node's first /clock callback: at load 4 it took longer than
-    the 0.1 s a later one gets, and the run went on without it (its states then differed)."""
-    lock = LockStep(PERIOD, timeout=1.0)
-    lock.reference.expected = True  # a reference node on the graph
-    lock.next_boundary(0.0)
-    assert not lock.answer(PERIOD)  # answered, the set-point due
-    assert lock.reference_patience == 1.0 and lock.check(0.5, controller_on_graph=True) is None
-    assert lock.reference_seen(PERIOD) and not lock.waiting  # came after 0.5 s: waited for
-    lock.next_boundary(1.0)
-    assert not lock.answer(2 * PERIOD)  # the period is not known yet: due at every boundary
-    assert lock.reference_patience == lock.reference_wait
-    assert lock.check(1.0 + 1.5 * lock.reference_wait, controller_on_graph=True) == REFERENCE_LATE
-    silent = LockStep(PERIOD, timeout=1.0)  # a reference on the graph that never publishes
-    silent.reference.expected = True
-    for k, wall in enumerate((0.0, 1.0, 2.0), start=1):
-        silent.next_boundary(wall)
-        silent.answer(k * PERIOD)
-        assert silent.check(wall + 0.5, controller_on_graph=True) == (None if k == 1 else REFERENCE_LATE)
-        if k == 1:
-            assert silent.check(wall + 0.99, controller_on_graph=True) is None
-            assert silent.check(wall + 1.0, controller_on_graph=True) == REFERENCE_LATE
-    assert silent.references_late == 3  # the long wait once, then 0.1 s each
-
-
 def test_the_reference_period_is_the_longer_of_its_last_two_intervals():
     stream = PeriodicStream()
     assert not stream.due(100.0)

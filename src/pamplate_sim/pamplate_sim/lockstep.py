@@ -21,11 +21,7 @@ for at most ``reference_wait`` (without this, a busy machine let its /clock lag 
 the controller called the reference stale). Only that long: rclpy's EventsExecutor
 fires a timer twice at one instant when a clock jump and its own re-check are both
 queued (seen as two set-points with one stamp, then none at the next instant), and a
-set-point skipped so never comes. The first set-point is waited for as long as the
-controller's answer (``timeout``, once): it comes from the reference node's first ``/clock``
-callback, which a busy machine delays most (0.1 s ran out at load 4, and that run's states
-differed from the quiet run's from 0.11 s on), and a double fire cannot skip it. A busy
-machine makes the run slower, not different.
+set-point skipped so never comes. A busy machine makes the run slower, not different.
 """
 
 from __future__ import annotations
@@ -140,13 +136,6 @@ class LockStep:
         self.waiting_since = None
         return True
 
-    @property
-    def reference_patience(self) -> float:
-        """[s] wall: how long a set-point due is waited for: ``reference_wait``, and the first
-        set-point as long as an answer (once: a reference that never publishes costs that once)."""
-        first = self.reference.last is None and self.references_late == 0
-        return self.timeout if first else self.reference_wait
-
     def check(self, wall: float, controller_on_graph: bool) -> str | None:
         """What the wait has come to at ``wall``: None (go on waiting), :data:`STALL` or
         :data:`REFERENCE_LATE` (given up, counted: the caller goes on) or, before the first
@@ -154,7 +143,7 @@ class LockStep:
         :data:`NO_CONTROLLER` (the wait starts again)."""
         if not self.waiting:
             return None
-        if self.answered and wall - self.waiting_since >= self.reference_patience:
+        if self.answered and wall - self.waiting_since >= self.reference_wait:
             self.waiting_since = None
             self.references_late += 1
             return REFERENCE_LATE

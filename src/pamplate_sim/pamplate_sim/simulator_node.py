@@ -178,7 +178,6 @@ class SimulatorNode(Node):
             return
         lock, wall = self.lockstep, time.monotonic()
         before_first = lock.answers == 0  # the graph query only then
-        patience = lock.reference_patience  # before check counts a late set-point
         found = lock.check(wall, before_first and self.count_publishers(self._command_sub.topic_name) > 0)
         if found == NO_CONTROLLER:
             self.get_logger().info(
@@ -200,7 +199,7 @@ class SimulatorNode(Node):
         elif found == REFERENCE_LATE:
             self.get_logger().info(
                 f"lock-step: the reference set-point stamped t = {lock.reference_due_at:.3f} s later than "
-                f"{patience:g} s (wall); going on without it "
+                f"{lock.reference_wait:g} s (wall); going on without it "
                 f"({lock.references_late} so far)",
                 throttle_duration_sec=10.0,
             )
