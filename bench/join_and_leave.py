@@ -34,6 +34,7 @@ def main() -> int:
     rclpy.init()
     node = rclpy.create_node("join_and_leave")
     answered = []
+    deadline = time.monotonic() + args.timeout  # one for the discovery and the answer together
     if args.kind == "echo":
         touch = topics.TOUCHSCREEN
         node.create_subscription(touch.type, touch.name, answered.append, touch.qos)
@@ -42,7 +43,6 @@ def main() -> int:
         client = node.create_client(service_type, service)
         if client.wait_for_service(timeout_sec=args.timeout):
             client.call_async(request()).add_done_callback(answered.append)
-    deadline = time.monotonic() + args.timeout
     while not answered and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_node()
