@@ -247,8 +247,8 @@ def run_with_joins(
             thread.start()
         if realtime_monitor:
             with contextlib.suppress(PermissionError):
-                for thread in os.listdir("/proc/self/task"):
-                    os.sched_setscheduler(int(thread), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
+                for task in os.listdir("/proc/self/task"):
+                    os.sched_setscheduler(int(task), os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(50))
         if not wait_for(lambda: 1 in run.modes, STARTUP):  # 90 s ran out at load 23
             raise AssertionError("the controller never became active: " + (log_dir / "controller.log").read_text())
         first = len(run.touch), len(run.imu), len(run.ticks)

@@ -24,6 +24,8 @@ from pamplate_sim.plant import PlantParams, ball_on_plate
 
 #: The MPU6050 scales its accelerometer in standard gravities.
 STANDARD_GRAVITY = 9.80665
+#: [LSB] the MPU6050's 16-bit registers: a reading beyond its range is one of these.
+REGISTER_RANGE = (-32768, 32767)
 
 
 @dataclass(frozen=True)
@@ -89,7 +91,7 @@ class ImuConfig:
     @property
     def gyro_full_scale(self) -> float:
         """[rad/s] the largest rate the 16-bit gyro register reads: faster reads as this."""
-        return math.radians(32767 / self.gyro_lsb_per_dps)
+        return math.radians(REGISTER_RANGE[1] / self.gyro_lsb_per_dps)
 
 
 def load_sensor_configs(path: str | Path | None = None, node: str = "simulator") -> tuple[TouchscreenConfig, ImuConfig]:
@@ -266,4 +268,4 @@ def _per_axis(value, n: int) -> np.ndarray:
 
 def _quantize(value: np.ndarray, lsb_per_unit: float) -> np.ndarray:
     """Round to the 16-bit register's LSB and saturate at its range, back in SI units."""
-    return np.clip(np.rint(value * lsb_per_unit), -32768, 32767) / lsb_per_unit
+    return np.clip(np.rint(value * lsb_per_unit), *REGISTER_RANGE) / lsb_per_unit
