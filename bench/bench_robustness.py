@@ -302,9 +302,10 @@ def table(label: str, m: dict[str, np.ndarray]) -> None:
     print(f"| mean error {EARLY[0]:g}-{EARLY[1]:g} s (earlier tables' window) | {stat(m['early'], 1e3, 'mm')} | |")
     print(f"| plate touched an end stop | {m['end_stop'].sum()} of {n} | |")
     if kept.any():  # which plants to look at next
-        worst = {name: int(np.flatnonzero(kept)[np.argmax(m[name][kept])]) for name in ("settling", "circle", "steady")}
-        print(f"\nworst of the stabilised: settling plant {worst['settling']}, circle RMS plant {worst['circle']}, "
-              f"steady state plant {worst['steady']}")
+        print("\nworst five of the stabilised (plant: value):\n")
+        for name, scale, unit in (("settling", 1, "s"), ("circle", 1e3, "mm"), ("steady", 1e3, "mm")):
+            worst = np.flatnonzero(kept)[np.argsort(m[name][kept])[::-1][:5]]
+            print(f"- {name}: " + ", ".join(f"{i}: {m[name][i] * scale:.2f} {unit}" for i in worst))
     failed = np.flatnonzero(~m["stable"])
     if failed.size:
         print(f"\nnot stabilised: plants {', '.join(map(str, failed[:20]))}{' ...' if failed.size > 20 else ''}")
