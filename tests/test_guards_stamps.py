@@ -2,6 +2,7 @@
 and the simulator, and the controller's checks of samples and set-points against its clock."""
 
 import copy
+import math
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -190,6 +191,42 @@ def test_old_samples_are_refused_and_do_not_push_the_newest_stamp_back():
     command = feed.run(PERIOD)[-1]
     assert command.mode == failsafe.MODE_ACTIVE, command.message
     assert feed.loop.refusals["touchscreen"].counts[stamps.OLD] == 1
+
+
+def test_a_sample_received_twice_is_fused_once():
+    """A lock-step simulator repeats its first samples for a controller that joined late."""
+    once, twice = Feed(), Feed()
+    for period in range(round(0.2 / PERIOD)):
+        for feed in (once, twice):
+            feed.t += PERIOD
+            feed.samples()
+        twice.samples()
+        if period:
+            twice.loop.imu(twice.t - PERIOD - 0.001, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81))  # the one before, again
+        command, repeated = once.loop.step(once.t), twice.loop.step(twice.t)
+    assert command.estimate[0] == pytest.approx(0.01, abs=1e-3)  # x: the samples were fused
+    np.testing.assert_array_equal(repeated.estimate, command.estimate)
+    assert not twice.loop.refusals["touchscreen"].counts and not twice.loop.refusals["imu"].counts
+
+
+def test_a_periods_samples_are_fused_in_stamp_order_however_they_arrive():
+    """Measured on a busy lock-step start: the first sample was lost, the next one came, then the
+    simulator's repeat of both; ``taken`` must not drop the first as older than the next."""
+    in_order, shuffled = Feed(), Feed()
+    for _ in range(round(0.1 / PERIOD)):
+        in_order.t += PERIOD
+        shuffled.t += PERIOD
+        first, second = ((t, (0.1 * math.sin(90 * t), 0.0, 0.0), (0.0, 0.0, 9.81)) for t in
+                          (in_order.t - 0.004, in_order.t - 0.001))
+        for sample in (first, second):
+            in_order.loop.imu(*sample)
+        for sample in (second, first, second):
+            shuffled.loop.imu(*sample)
+        in_order.loop.touchscreen(in_order.t - 0.002, in_order.t - 0.001, True, 0.01, -0.01)
+        shuffled.loop.touchscreen(shuffled.t - 0.002, shuffled.t - 0.001, True, 0.01, -0.01)
+        expected, command = in_order.loop.step(in_order.t), shuffled.loop.step(shuffled.t)
+    assert expected.estimate is not None and np.any(expected.estimate[4:8] != 0.0)  # the gyro was fused
+    np.testing.assert_array_equal(command.estimate, expected.estimate)
 
 
 @pytest.mark.parametrize("offset, sim_time_on", [(-1_797_333_809.0, "controller"), (1_797_333_809.0, "sensors")])

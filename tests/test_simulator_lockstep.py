@@ -17,7 +17,15 @@ import numpy as np
 import pamplate_topics as topics
 import pytest
 from builtin_interfaces.msg import Time
-from pamplate_sim.lockstep import FIRST_ANSWER_LOST, NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, PeriodicStream
+from pamplate_sim.lockstep import (
+    FIRST_ANSWER_LOST,
+    NO_CONTROLLER,
+    REFERENCE_LATE,
+    STALL,
+    LockStep,
+    PeriodicStream,
+    unheard,
+)
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile
@@ -119,19 +127,33 @@ def test_with_a_publisher_on_the_graph_the_first_messages_are_waited_for_too():
     assert not PeriodicStream().due(0.005)  # no publisher: nothing due before the period is known
 
 
+def test_time_starts_once_every_valve_command_publisher_listens_to_what_the_simulator_publishes():
+    topics_ = {"/touchscreen": [], "/clock": ["/controller", "/recorder"], "/imu": ["/controller"]}
+    assert unheard([], topics_) == ["no valve command publisher"]
+    assert unheard(["/controller"], topics_) == ["/controller on /touchscreen"]
+    assert unheard(["/controller", "/rig2/controller"], {**topics_, "/touchscreen": ["/controller"]}) == [
+        "/rig2/controller on /clock", "/rig2/controller on /imu", "/rig2/controller on /touchscreen"]
+    assert unheard(["/controller"], {**topics_, "/touchscreen": ["/controller"]}) == []
+
+
 def _stamp(seconds: float) -> Time:
     ns = round(seconds * 1e9)
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 class Controller:
-    """The test as the controller: it sees /clock and answers the periods it is told to."""
+    """The test as the controller: it sees /clock (and listens to the sensors, as the simulator
+    waits for) and answers the periods it is told to."""
 
-    def __init__(self, node):
+    def __init__(self, node, sensors: bool = True):
         self.node = node
         self.clock: list[float] = []
         node.create_subscription(topics.CLOCK.type, topics.CLOCK.name,
                                  lambda m: self.clock.append(m.clock.sec + m.clock.nanosec * 1e-9), topics.CLOCK.qos)
+        self.samples: dict[str, list[float]] = {topics.TOUCHSCREEN.name: [], topics.IMU.name: []}  # stamps [s]
+        for topic in (topics.TOUCHSCREEN, topics.IMU) if sensors else ():
+            node.create_subscription(topic.type, topic.name, lambda m, seen=self.samples[topic.name]: seen.append(
+                m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), topic.qos)
         self.valves = node.create_publisher(topics.VALVE_COMMAND.type, topics.VALVE_COMMAND.name,
                                             topics.VALVE_COMMAND.qos)
 
@@ -179,6 +201,40 @@ def test_simulated_time_waits_for_the_answer_and_goes_on_with_it(ros_node, tmp_p
     finally:
         assert stop(process) == 0, log.read_text()
     assert "stall" not in log.read_text()
+
+
+def test_simulated_time_does_not_start_before_the_controller_listens_to_the_sensors(ros_node, tmp_path):
+    controller = Controller(ros_node, sensors=False)
+    process, log = _simulator(ros_node, tmp_path, timeout=30.0)
+    try:
+        waiting = "waiting for /pamplate_test_probe on /imu, /pamplate_test_probe on /touchscreen"
+        assert wait_for(lambda: controller.clock or waiting in log.read_text(), STARTUP, spin=ros_node.spin_for)
+        ros_node.spin_for(1.0)
+        assert not controller.clock, log.read_text()  # its samples would be lost on it: no /clock either
+        assert waiting in log.read_text()
+        Controller(ros_node)  # now it listens
+        assert wait_for(lambda: controller.clock, 60, spin=ros_node.spin_for), log.read_text()
+        assert controller.now == pytest.approx(PERIOD)
+    finally:
+        assert stop(process) == 0, log.read_text()
+
+
+def test_until_the_first_answer_its_repeated_clock_comes_with_the_samples_again(ros_node, tmp_path):
+    controller = Controller(ros_node)
+    process, log = _simulator(ros_node, tmp_path, timeout=30.0)
+    try:
+        repeated = lambda: controller.clock.count(controller.now) >= 3  # noqa: E731
+        assert wait_for(repeated, 60, spin=ros_node.spin_for), log.read_text()
+        assert controller.now == pytest.approx(PERIOD)
+        for stamps in controller.samples.values():  # a late joiner's readers may have missed them
+            assert stamps and all(stamps.count(t) >= 2 for t in stamps), stamps
+        controller.answer_until(2 * PERIOD)
+        assert wait_for(repeated, 60, spin=ros_node.spin_for)
+        for stamps in controller.samples.values():  # answered once: only /clock again
+            later = [t for t in stamps if t > PERIOD + 1e-9]
+            assert later and len(set(later)) == len(later), later
+    finally:
+        assert stop(process) == 0, log.read_text()
 
 
 def test_a_controller_that_stops_answering_is_a_logged_stall(ros_node, tmp_path):

@@ -116,6 +116,12 @@ class _Samples:
     refusals: Refusals = field(default_factory=Refusals)
     refused: str | None = None  # the latest refusal since the newest accepted sample
 
+    def taken(self, stamp: float) -> bool:
+        """A sample not newer than the last one taken is that one again (a lock-step simulator
+        repeats its first boundary's for a controller that joined late): fusing it twice would
+        count it twice."""
+        return self.last_stamp is not None and stamp <= self.last_stamp
+
 
 class ControlLoop:
     def __init__(
@@ -200,7 +206,8 @@ class ControlLoop:
             (self._imu, self._take_imu, "IMU sample", f.imu_timeout, "imu_timeout"),
             (self._references, self._take_reference, "reference", f.reference_timeout, "reference_timeout"),
         ):
-            for stamp, arguments in samples.received:
+            # In stamp order: a repeated first sample may come after the next one it precedes.
+            for stamp, arguments in sorted(samples.received, key=lambda received: received[0]):
                 refusal = check_age(what, now - stamp, limit, f"failsafe.{name}")
                 if refusal is None:
                     reason = take(*arguments)
@@ -212,16 +219,20 @@ class ControlLoop:
             samples.received.clear()
 
     def _take_touch(self, x_stamp: float, y_stamp: float, touching: bool, x: float, y: float) -> None:
+        if self._touch.taken(max(x_stamp, y_stamp)):
+            return
         self._touching = bool(touching)
-        self._touch.last_stamp = max(x_stamp, y_stamp, self._touch.last_stamp or -math.inf)
+        self._touch.last_stamp = max(x_stamp, y_stamp)
         self._touch.finite = not touching or (math.isfinite(x) and math.isfinite(y))
         if touching and self._touch.finite:
             lag = self.delays.sensor
             self._touch.pending += [(x_stamp - lag, "touch_x", x), (y_stamp - lag, "touch_y", y)]
 
     def _take_imu(self, stamp: float, gyro, accel) -> None:
+        if self._imu.taken(stamp):
+            return
         values = (("gyro_x", gyro[0]), ("gyro_y", gyro[1]), ("accel_x", accel[0]), ("accel_y", accel[1]))
-        self._imu.last_stamp = max(stamp, self._imu.last_stamp or -math.inf)
+        self._imu.last_stamp = stamp
         self._imu.finite = all(math.isfinite(v) for v in (*gyro, *accel))
         if self._imu.finite:
             # The sensor's low-pass filter shows the plate as it was about imu_delay earlier.

@@ -9,7 +9,12 @@ controller that does not answer within ``timeout`` wall seconds is a stall: the
 simulator goes on without it (the held command runs out, the valves go neutral) and
 counts it, so that a dead controller is said, never waited for forever. Before the
 controller's first answer, though, the wait goes on: simulated time does not start
-without a controller (DDS discovery on a busy machine took 8-12 s). Unless a controller
+without a controller (DDS discovery on a busy machine took 8-12 s). Nor does the first
+boundary come before every node publishing valve commands subscribes to what the
+simulator publishes at it (:func:`unheard`): sensor samples are best effort, and a
+controller whose subscriptions the simulator had not yet discovered missed the first
+ones, started its estimator a period later and went active at 0.11 s instead of 0.105 s
+(a seeded run then differed from its repeat). Unless a controller
 is on the graph already: then its answer was lost (published before this simulator's
 subscription had matched its publisher: a volatile message is not kept for a reader that
 joins later), and its timer, on ``/clock``, fires only when simulated time moves on. So
@@ -26,6 +31,7 @@ set-point skipped so never comes. A busy machine makes the run slower, not diffe
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 #: [s] a command stamp this much before the boundary still answers it (stamps are whole ns).
@@ -33,6 +39,18 @@ STAMP_TOLERANCE = 1e-6
 #: What :meth:`LockStep.check` found.
 STALL, NO_CONTROLLER, REFERENCE_LATE = "stall", "no controller", "reference late"
 FIRST_ANSWER_LOST = "first answer lost"
+
+
+def unheard(commanders: Iterable[str], subscribers: Mapping[str, Iterable[str]]) -> list[str]:
+    """Before the first boundary: "<node> on <topic>" for every node publishing valve commands
+    (``commanders``) not among the subscribers of a topic the simulator publishes there
+    (``subscribers``: topic -> nodes, as the graph shows them), by topic; ["no valve command
+    publisher"] without a node to answer."""
+    commanders = sorted(set(commanders))
+    if not commanders:
+        return ["no valve command publisher"]
+    return [f"{node} on {topic}" for topic in sorted(subscribers) for node in commanders
+            if node not in set(subscribers[topic])]
 
 
 @dataclass

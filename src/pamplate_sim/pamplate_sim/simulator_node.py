@@ -33,7 +33,7 @@ from std_msgs.msg import Header
 
 from pamplate_msgs.msg import PlateState, Touchscreen
 from pamplate_sim.effects import PlantEffects
-from pamplate_sim.lockstep import FIRST_ANSWER_LOST, NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep
+from pamplate_sim.lockstep import FIRST_ANSWER_LOST, NO_CONTROLLER, REFERENCE_LATE, STALL, LockStep, unheard
 from pamplate_sim.parameter_ranges import SIMULATOR, VALVE_STEP, check_valve_step
 from pamplate_sim.plant import STATE_NAMES, PlantParams
 from pamplate_sim.plant_parameters import declare_plant_parameters
@@ -98,6 +98,7 @@ class SimulatorNode(Node):
         self._paused_since = self._wall_start if self.config.paused else None
         self._slipped = 0.0  # [s] of simulated time dropped because the simulator fell behind real time
         self._touch_count = self._imu_count = 0
+        self._boundary_samples: list = []  # (publisher, message) of the sensors up to the last boundary
         self._diag_window = (0.0, self._wall_start, 0, 0)  # sim time, wall time, touch count, imu count
         self._next_diagnostics = 0.0
         self._publish_blocked = BlockedTime()  # a DDS lock held elsewhere stalls every sample
@@ -205,9 +206,33 @@ class SimulatorNode(Node):
             )
         if lock.waiting:
             if wall - lock.waiting_since > CLOCK_REPEAT:
-                self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))  # for a late joiner
-        else:
+                self._repeat_boundary()
+        elif lock.index > 0 or self._controller_listens():
             self._lockstep_go()
+
+    def _repeat_boundary(self) -> None:
+        """For a controller that joined late: ``/clock`` again and, before its first answer, the
+        boundary's sensor samples: its readers may have matched this simulator's writers only
+        after they were sent (the graph shows this simulator's side of a match, not theirs)."""
+        if self.lockstep.answers == 0:
+            for publisher, msg in self._boundary_samples:
+                publisher.publish(msg)
+        self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))
+
+    def _controller_listens(self) -> bool:
+        """Every valve command publisher subscribes to /clock and the sensor topics (lockstep.unheard)."""
+        def nodes(infos):
+            return [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+
+        missing = unheard(
+            nodes(self.get_publishers_info_by_topic(self._command_sub.topic_name)),
+            {p.topic_name: nodes(self.get_subscriptions_info_by_topic(p.topic_name))
+             for p in (self.clock_pub, self.touch_pub, self.imu_pub)},
+        )
+        if missing:
+            self.get_logger().info(f"lock-step: simulated time starts once a controller listens; waiting for "
+                                   f"{', '.join(missing)}", throttle_duration_sec=10.0)
+        return not missing
 
     def _lockstep_go(self) -> None:
         """The next control period: integrate to its end, publish, wait for the answer."""
@@ -226,6 +251,7 @@ class SimulatorNode(Node):
         (a new command acts from then on); otherwise it stops at the last sample."""
         if t < self.rig.time:
             return
+        self._boundary_samples.clear()
         for sample in self.rig.advance_to(t) if integrate else self.rig.samples_until(t):
             self._publish_blocked.start()
             if isinstance(sample, TouchSample):
@@ -251,6 +277,7 @@ class SimulatorNode(Node):
         msg.x, msg.y = float(r.x[0]), float(r.y[0])
         msg.x_raw, msg.y_raw, msg.pressure_raw = int(r.x_raw[0]), int(r.y_raw[0]), int(r.pressure_raw[0])
         self.touch_pub.publish(msg)
+        self._boundary_samples.append((self.touch_pub, msg))
         self._touch_count += 1
 
     def _publish_imu(self, sample: ImuSample) -> None:
@@ -267,6 +294,7 @@ class SimulatorNode(Node):
             msg.angular_velocity_covariance[i] = c.gyro_noise_std**2
             msg.linear_acceleration_covariance[i] = c.accel_noise_std**2
         self.imu_pub.publish(msg)
+        self._boundary_samples.append((self.imu_pub, msg))
         self._imu_count += 1
         state = PlateState()
         state.header = msg.header
