@@ -13,6 +13,9 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
                                                           # a plate-only experiment on it identified
     python bench/bench_robustness.py --identified --identify-valve   # and its valve dead band and
                                                           # muscle hysteresis identified and compensated
+    python bench/bench_robustness.py --true-designs       # each plant's controller designed on its
+                                                          # true parameters, delay and valve.*
+    python bench/bench_robustness.py --only 56,178 ...    # those plants of the 200 only
 
 Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
 +-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
@@ -32,7 +35,10 @@ valve gain, valve lag, muscle stiffness and command delay identified on it
 (pamplate_control.identification, as the ``identify`` tool would from its bags); with
 ``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
 --dead-band --hysteresis``, from the 0.2 V PRBS of identify_plate_valve: its controller
-compensates those, not the fixed ones). Targets
+compensates those, not the fixed ones). ``--true-designs`` designs each plant's controller on
+what the plant is (:func:`true_designs`): the floor an identification is measured against.
+``--only`` runs some plants of the ``--plants`` draw (named by their index in it; their
+noise differs from the whole draw's run, as the batch draws it for the plants it holds). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
 steady-state error <= 0.5 mm. Tables are printed in Markdown, with the wall and CPU time.
 """
@@ -70,6 +76,7 @@ from pamplate_control.identification import (  # noqa: E402
     plant_overlay,
 )
 from pamplate_control.trajectories import Circle  # noqa: E402
+from pamplate_sim.effects import effect_terms  # noqa: E402
 from pamplate_sim.plant import PlantParams, load_plant_params  # noqa: E402
 from pamplate_sim.randomize import REALISTIC, sample_plants  # noqa: E402
 from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
@@ -114,6 +121,23 @@ def per_plant(config, delays: np.ndarray) -> list:
     return [replace(config, delay=LoopDelays(float(d), 0.0)) for d in delays]
 
 
+def true_designs(plants, config) -> tuple[list[PlantParams], list]:
+    """Each plant's design and controller on what it is: its plant.yaml values, the spring its
+    muscles' Tondu-Lopez model gives (``muscle_stiffness``, one per plant: the mean of its two
+    axes), its mean command delay, and its valves' dead band and its muscles' hysteresis
+    compensated as drawn (``config`` with those in its place)."""
+    e, n = plants.effects, len(plants.params)
+    width = np.broadcast_to(e.axis("hysteresis_width"), (2, n))
+    designs, configs = [], []
+    for i, (params, c) in enumerate(zip(plants.params, per_plant(config, mean_delays(plants)), strict=True)):
+        spring = effect_terms(plants.take([i]).effects, params).stiffness
+        designs.append(replace(params, muscle_stiffness=float(np.mean(spring))))
+        configs.append(replace(c, valve=replace(c.valve, dead_band=tuple(map(float, e.dead_band[:, i])),
+                                                hysteresis=tuple(map(float, e.hysteresis[:, i])),
+                                                hysteresis_width=tuple(map(float, width[:, i])))))
+    return designs, configs
+
+
 def scenario_excitation(name: str) -> ExcitationConfig:
     """The PRBS of config/experiments.yaml's scenario ``name`` (its amplitude and bit period)."""
     scenario = load_scenarios(ROOT / "config" / "experiments.yaml")[name]
@@ -123,14 +147,16 @@ def scenario_excitation(name: str) -> ExcitationConfig:
 
 
 def identified(plants, effects: bool, design: PlantParams, duration: float, fallback_delay: float,
-               valve_model: ValveModel = LINEAR, jobs: int = 1) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
+               valve_model: ValveModel = LINEAR, jobs: int = 1,
+               names=None) -> tuple[list[PlantParams], np.ndarray, list[dict]]:
     """Each plant's design, command delay [s] and identified valve.* (Overlay.valve: with
     ``valve_model``, the dead band and hysteresis), from a plate-only experiment on it
     (``duration`` s, from 1 s on; the PRBS of identify_plate, or of identify_plate_valve with the
     dead band and hysteresis; repeated at half of it where the plate left the fits' linear range
     or the gyro clipped, as ``identify`` advises), the controller designed on ``design`` holding
     the plate, the fits in ``jobs`` processes. A plant whose identification gives no overlay
-    keeps ``design`` and ``fallback_delay`` [s]."""
+    keeps ``design`` and ``fallback_delay`` [s]. ``names``: the plants' indices in the tables."""
+    names = list(range(len(plants.params))) if names is None else names
     excitation = scenario_excitation("identify_plate" if valve_model == LINEAR else "identify_plate_valve")
     fit = functools.partial(identify, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=valve_model,
                             gyro_range=IMU.gyro_full_scale)
@@ -147,8 +173,8 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
     # repeat with half the PRBS
     again = [i for i, axes in enumerate(fits) if any(a.excitation_too_large for a in axes.values())]
     if again:
-        print(f"\nplants {', '.join(map(str, again))}: the plate left the linear range or the gyro clipped under "
-              f"the {excitation.amplitude:g} V PRBS; repeated with {excitation.amplitude / 2:g} V")
+        print(f"\nplants {', '.join(str(names[i]) for i in again)}: the plate left the linear range or the gyro "
+              f"clipped under the {excitation.amplitude:g} V PRBS; repeated with {excitation.amplitude / 2:g} V")
         halved = replace(excitation, amplitude=excitation.amplitude / 2)
         for i, axes in zip(again, experiments(plants.take(again), halved), strict=True):
             fits[i] = axes
@@ -165,7 +191,8 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
             designs.append(design)
             delays.append(fallback_delay)
             valves.append({})
-            print(f"| {i} | - | - / {true_delays[i] * 1e3:.1f} | - | {refused}: designed as without --identified |")
+            print(f"| {names[i]} | - | - / {true_delays[i] * 1e3:.1f} | - | {refused}: designed as without "
+                  "--identified |")
             continue
         designs.append(overlay.params)
         delays.append(overlay.command_delay.value)
@@ -175,7 +202,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
                  f"hysteresis {plants.effects.hysteresis[0, i]:.0f}, {plants.effects.hysteresis[1, i]:.0f} Pa"
                  if effects else "none")
         found = ", ".join(f"{name} {pair[0].value:.4g}, {pair[1].value:.4g}" for name, pair in overlay.valve.items())
-        print(f"| {i} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
+        print(f"| {names[i]} | {ratio[0]:.3f}, {ratio[1]:.3f} | {delays[-1] * 1e3:.1f} / {true_delays[i] * 1e3:.1f} | "
               f"{found or '-'} ({truth}) | {'; '.join(warnings)} |", flush=True)
         errors["gain"] += list(ratio)
         errors["delay"].append(delays[-1] - true_delays[i])
@@ -213,6 +240,10 @@ def cpu_seconds() -> float:
     """CPU time of this process and of its finished children (the identification's fits)."""
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system
+
+
+def indices(text: str) -> list[int]:
+    return [int(i) for i in text.split(",")]
 
 
 def design_delay(text: str) -> float | str:
@@ -283,8 +314,9 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
     }
 
 
-def table(label: str, m: dict[str, np.ndarray]) -> None:
+def table(label: str, m: dict[str, np.ndarray], names=None) -> None:
     n, kept = m["stable"].size, m["stable"]
+    names = np.arange(n) if names is None else np.asarray(names)
 
     def stat(values, scale, unit):
         text = f"{np.median(values) * scale:.2f} / {np.max(values) * scale:.2f} {unit}"
@@ -305,16 +337,17 @@ def table(label: str, m: dict[str, np.ndarray]) -> None:
         print("\nworst five of the stabilised (plant: value):\n")
         for name, scale, unit in (("settling", 1, "s"), ("circle", 1e3, "mm"), ("steady", 1e3, "mm")):
             worst = np.flatnonzero(kept)[np.argsort(m[name][kept])[::-1][:5]]
-            print(f"- {name}: " + ", ".join(f"{i}: {m[name][i] * scale:.2f} {unit}" for i in worst))
+            print(f"- {name}: " + ", ".join(f"{names[i]}: {m[name][i] * scale:.2f} {unit}" for i in worst))
     failed = np.flatnonzero(~m["stable"])
     if failed.size:
-        print(f"\nnot stabilised: plants {', '.join(map(str, failed[:20]))}{' ...' if failed.size > 20 else ''}")
+        print(f"\nnot stabilised: plants {', '.join(map(str, names[failed[:20]]))}{' ...' if failed.size > 20 else ''}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plants", type=int, default=200, help="randomised plants")
     parser.add_argument("--seed", type=int, default=15, help="sampler seed (the plants are reproducible)")
+    parser.add_argument("--only", type=indices, help="comma-separated indices: those plants of the draw only")
     parser.add_argument("--design-delay", type=design_delay, default=DESIGN_DELAY,
                         help=f"[s] command delay designed for, or '{OWN}': each plant's own")
     parser.add_argument("--design-params", type=Path, help="plant.yaml-format overlay the controller is designed on")
@@ -326,6 +359,8 @@ def main() -> None:
     parser.add_argument("--identify-valve", action="store_true",
                         help="with --identified: fit the valves' dead band and the muscles' hysteresis too, and "
                         "compensate what was identified (in place of --design-dead-band, --design-hysteresis)")
+    parser.add_argument("--true-designs", action="store_true",
+                        help="design each plant's controller on its true parameters, delay and valve.*")
     parser.add_argument("--experiment", type=float, default=12.0, help="[s] of each identification experiment")
     parser.add_argument("--jobs", type=int, default=1, help="processes for the identification's fits")
     parser.add_argument("--design-dead-band", type=float,
@@ -336,6 +371,10 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start")
     plants = sample_plants(PARAMS, args.plants, args.seed)
+    names = list(range(args.plants)) if args.only is None else args.only
+    if max(names) >= args.plants:
+        parser.error(f"--only: the draw has plants 0-{args.plants - 1}")
+    plants = plants.take(names)
     effects = not args.no_effects
     what = "every parameter +-20 %" + (", every effect at its realistic level" if effects else "")
     if args.design_dead_band is None:  # the plants' valves have a dead band only with the effects
@@ -343,8 +382,8 @@ def main() -> None:
     if args.design_hysteresis is None:
         args.design_hysteresis = BENCH_HYSTERESIS if effects else 0.0
     own = args.design_delay == OWN
-    if own and args.identified:
-        parser.error(f"--identified designs for the identified delays: no --design-delay {OWN}")
+    if sum((own, args.identified, args.true_designs)) > 1:
+        parser.error(f"--identified, --true-designs and --design-delay {OWN}: one of them")
     config = bench_config(args.controller, 0.0 if own else args.design_delay, args.design_dead_band,
                           args.design_hysteresis)
     design = design_params(args.design_params)
@@ -354,22 +393,26 @@ def main() -> None:
     designs = None
     if own:
         config = per_plant(config, mean_delays(plants))
+    elif args.true_designs:
+        designs, config = true_designs(plants, config)
+        designed = "designed on each plant's true parameters, spring, mean delay and valve.*"
     elif args.identified:
         valve_model = ValveModel(dead_band=True, hysteresis=True) if args.identify_valve else LINEAR
         designs, delays, valves = identified(plants, effects, design, args.experiment, args.design_delay, valve_model,
-                                              args.jobs)
+                                              args.jobs, names)
         config = [replace(c, valve=compensated(c.valve, v)) for c, v in zip(per_plant(config, delays), valves,
                                                                              strict=True)]
         designed = (f"designed on each plant's identified parameters and delay ({args.experiment:g} s plate-only "
                     f"experiments under a loop designed on {on})"
                     + ("; valve dead band and hysteresis as identified" if args.identify_valve else ""))
-    compensating = ("" if args.identify_valve else
+    compensating = ("" if args.identify_valve or args.true_designs else
                     f", {args.design_dead_band:g} V dead band, {args.design_hysteresis:g} Pa hysteresis")
     m = measure(plants, effects, config, design, designs)
     seconds, cpu = time.perf_counter() - began, cpu_seconds() - cpu
-    table(f"{args.plants} plants (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
+    which = f"{args.plants} plants" if args.only is None else f"plants {args.only} of {args.plants}"
+    table(f"{which} (seed {args.seed}; {what}; 5-20 ms command delay), {args.controller.name} "
           f"{designed}{compensating}: {seconds:.0f} s wall, {cpu:.0f} s CPU, "
-          f"load average {os.getloadavg()[0]:.2f} at the end", m)
+          f"load average {os.getloadavg()[0]:.2f} at the end", m, names)
 
 
 if __name__ == "__main__":
