@@ -36,7 +36,8 @@ valve gain, valve lag, muscle stiffness and command delay identified on it
 ``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
 --dead-band --hysteresis``, from the 0.2 V PRBS of identify_plate_valve: its controller
 compensates those, not the fixed ones). ``--true-designs`` designs each plant's controller on
-what the plant is (:func:`true_designs`): the floor an identification is measured against.
+what the plant is (:func:`true_designs`): what an identification is measured against (not a
+floor: on the circle some plants do worse on their true values, docs/control.md).
 ``--only`` runs some plants of the ``--plants`` draw (named by their index in it; their
 noise differs from the whole draw's run, as the batch draws it for the plants it holds). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
