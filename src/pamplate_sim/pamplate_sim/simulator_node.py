@@ -219,6 +219,11 @@ class SimulatorNode(Node):
                 publisher.publish(msg)
         self.clock_pub.publish(topics.CLOCK.type(clock=self._stamp(self.rig.time)))
 
+    def _publish_sample(self, publisher, msg) -> None:
+        publisher.publish(msg)
+        if self.lockstep is not None and self.lockstep.answers == 0:  # _repeat_boundary may send it again
+            self._boundary_samples.append((publisher, msg))
+
     def _controller_listens(self) -> bool:
         """Every valve command publisher subscribes to /clock and the sensor topics (lockstep.unheard)."""
         def nodes(infos):
@@ -276,8 +281,7 @@ class SimulatorNode(Node):
         msg.touching = bool(r.touching[0])
         msg.x, msg.y = float(r.x[0]), float(r.y[0])
         msg.x_raw, msg.y_raw, msg.pressure_raw = int(r.x_raw[0]), int(r.y_raw[0]), int(r.pressure_raw[0])
-        self.touch_pub.publish(msg)
-        self._boundary_samples.append((self.touch_pub, msg))
+        self._publish_sample(self.touch_pub, msg)
         self._touch_count += 1
 
     def _publish_imu(self, sample: ImuSample) -> None:
@@ -293,8 +297,7 @@ class SimulatorNode(Node):
         for i in (0, 4, 8):
             msg.angular_velocity_covariance[i] = c.gyro_noise_std**2
             msg.linear_acceleration_covariance[i] = c.accel_noise_std**2
-        self.imu_pub.publish(msg)
-        self._boundary_samples.append((self.imu_pub, msg))
+        self._publish_sample(self.imu_pub, msg)
         self._imu_count += 1
         state = PlateState()
         state.header = msg.header
