@@ -20,7 +20,8 @@ Run from the workspace with the environment set up (``source scripts/env.sh``):
 Each plant (pamplate_sim.randomize.sample_plants: every plant.yaml parameter within
 +-20 %, every effect of pamplate_sim.effects at its realistic level, 5-20 ms command
 delay with jitter, 0-5 ms sensor transport) runs the whole controller (run_rig:
-sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s circle.
+sensors, estimator, law) twice: from 10 cm off centre, and on the 10 cm, 10 s circle
+(smaller on a plate too short for it: :func:`circles`).
 The plants are drawn around the nominal plant.yaml; the controller (``--controller``,
 default config/controller.yaml) is designed on the nominal plant.yaml, or on it with the
 ``plant:`` values of ``--design-params`` (a plant.yaml-format overlay, e.g. identified
@@ -36,8 +37,7 @@ valve gain, valve lag, muscle stiffness and command delay identified on it
 ``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
 --dead-band --hysteresis``, from the 0.2 V PRBS of identify_plate_valve: its controller
 compensates those, not the fixed ones). ``--true-designs`` designs each plant's controller on
-what the plant is (:func:`true_designs`): what an identification is measured against (not a
-floor: on the circle some plants do worse on their true values, docs/control.md).
+what the plant is (:func:`true_designs`): what an identification is measured against.
 ``--only`` runs some plants of the ``--plants`` draw (named by their index in it; their
 noise differs from the whole draw's run, as the batch draws it for the plants it holds). Targets
 (issue 15): 100 % stabilised, worst settling <= 2.0 s, worst circle RMS <= 3 mm,
@@ -95,6 +95,8 @@ STABLE = 0.02  # [m] stabilised: on the plate and within 2 cm over the last seco
 #: the way the pressure moves; the middle (7.5 kPa) lost a plant of 1.4 kPa that 4 kPa kept
 #: (20 plants, docs/control.md).
 BENCH_HYSTERESIS = 4.0e3
+#: [m], [s] the circle tracked, where the plate takes it (:func:`circles`).
+CIRCLE_RADIUS, CIRCLE_PERIOD = 0.1, 10.0
 #: [s] the command delay designed for by default: the middle of the plants' 5-20 ms.
 DESIGN_DELAY = 0.0125
 #: ``--design-delay`` for a controller per plant, designed for that plant's own delay.
@@ -237,6 +239,23 @@ def identification_summary(errors: dict[str, list]) -> None:
               f"{np.sum(found == 0)} axes (true up to {true[found == 0].max(initial=0):.0f} Pa there){elsewhere}")
 
 
+def circles(designs: list[PlantParams], config) -> list[Circle]:
+    """The circle each plant's controller is asked to track: CIRCLE_RADIUS, or the largest its
+    design's plate takes. The controller refuses a set-point within
+    ``failsafe.reference_edge_margin`` of the edge of the plate it is designed on (and carries
+    the last one it took, then holds it still), so a circle beyond that measured the refusal,
+    not the tracking: designed on their true plates, the five shortest of the 200 (plate_length
+    0.234-0.236 m, where 0.24 m takes the 10 cm circle) were the five worst circles, 16-22 mm
+    (docs/control.md). The reference node's feasibility check (its stricter
+    ``limits.edge_margin``) would not publish such a circle at all."""
+    configs = config if isinstance(config, list) else [config] * len(designs)
+    tracks = []
+    for params, c in zip(designs, configs, strict=True):
+        fits = min(params.plate_width, params.plate_length) / 2 - c.failsafe.reference_edge_margin
+        tracks.append(Circle(0.0, 0.0, min(CIRCLE_RADIUS, fits), CIRCLE_PERIOD))
+    return tracks
+
+
 def cpu_seconds() -> float:
     """CPU time of this process and of its finished children (the identification's fits)."""
     t = os.times()
@@ -272,13 +291,14 @@ def design_params(overlay: Path | None) -> PlantParams:
 
 def run_plants(plants, effects: bool, config, start: np.ndarray, duration: float, trajectory=None, design=PARAMS,
                designs=None):
+    """``start``: the state all plants start in (10,), or each its own (n, 10)."""
     n = len(plants.params)
     return run_rig(
         design,
         config,
         TOUCH,
         IMU,
-        np.repeat(start[None], n, axis=0),
+        np.broadcast_to(start, (n, start.shape[-1])).copy(),
         duration,
         trajectory,
         seed=plants.seed,
@@ -299,10 +319,11 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
     last_out = np.array([settle.t[np.flatnonzero(col)[-1]] if col.any() else 0.0 for col in outside.T])
     late = settle.t >= SETTLE_SECONDS - 1.0
     early = (settle.t >= EARLY[0]) & (settle.t < EARLY[1])
-    circle = Circle(0.0, 0.0, 0.1, 10.0)
-    on_circle = np.zeros(10)
-    on_circle[[0, 2]], on_circle[[1, 3]] = circle.sample(0.0)[:2]
-    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, circle, design, designs)
+    tracks = circles([design] * len(plants.params) if designs is None else designs, config)
+    on_circle = np.zeros((len(tracks), 10))
+    for state, circle in zip(on_circle, tracks, strict=True):
+        state[[0, 2]], state[[1, 3]] = circle.sample(0.0)[:2]
+    tracked = run_plants(plants, effects, config, on_circle, CIRCLE_SECONDS, tracks, design, designs)
     ec = error(tracked)[tracked.t >= CIRCLE_FROM]
     stable = ~settle.left_plate & ~tracked.left_plate & (e[late].max(axis=0) < STABLE)
     return {
@@ -312,6 +333,7 @@ def measure(plants, effects: bool, config, design: PlantParams, designs=None) ->
         "steady": np.where(stable, e[late].mean(axis=0), np.inf),
         "early": np.where(stable, e[early].mean(axis=0), np.inf),
         "end_stop": settle.touched_end_stop | tracked.touched_end_stop,
+        "circle_radius": np.array([c.radius for c in tracks]),
     }
 
 
@@ -334,6 +356,10 @@ def table(label: str, m: dict[str, np.ndarray], names=None) -> None:
     print(f"| steady-state error (last 1 s of {SETTLE_SECONDS:g} s) | {stat(m['steady'], 1e3, 'mm')} | <= 0.5 mm |")
     print(f"| mean error {EARLY[0]:g}-{EARLY[1]:g} s (earlier tables' window) | {stat(m['early'], 1e3, 'mm')} | |")
     print(f"| plate touched an end stop | {m['end_stop'].sum()} of {n} | |")
+    shrunk = np.flatnonzero(m["circle_radius"] < CIRCLE_RADIUS)
+    if shrunk.size:
+        print(f"\ncircle smaller on {shrunk.size} plates too short for {CIRCLE_RADIUS * 1e3:g} mm (plant: radius): "
+              + ", ".join(f"{names[i]}: {m['circle_radius'][i] * 1e3:.1f} mm" for i in shrunk))
     if kept.any():  # which plants to look at next
         print("\nworst five of the stabilised (plant: value):\n")
         for name, scale, unit in (("settling", 1, "s"), ("circle", 1e3, "mm"), ("steady", 1e3, "mm")):
