@@ -175,6 +175,26 @@ def true_tilt_gains(params, ball: bool) -> np.ndarray:
     return -params.muscle_stiffness / np.array([params.plate_inertia_x, params.plate_inertia_y])
 
 
+def test_the_overlays_spring_is_the_mean_of_the_two_axes_springs():
+    """Each axis has its own pair of muscles, at its own pressure and length: two springs, for
+    which the design model's one stands as their mean, however much better one axis was
+    measured (the inverse-variance mean leant on that axis and made designs 35-40 % soft on
+    plants whose axes differ 2:1, docs/control.md)."""
+    springs, stds = (90.0, 45.0), (0.5, 50.0)  # [N m/rad], [1/s^2]: x measured 100 times finer
+    estimates = {
+        name: {
+            "loop_gain": Estimate(loop_gains(NOMINAL)[i], 1.0),
+            "valve_time_constant": Estimate(NOMINAL.valve_time_constant, 1e-3),
+            "delay": Estimate(0.01, 1e-3),
+            "tilt_gain": Estimate(tilt_gains(replace(NOMINAL, muscle_stiffness=springs[i]))[i], stds[i]),
+        }
+        for i, name in enumerate(AXES)
+    }
+    overlay = plant_overlay(estimates, NOMINAL)
+    assert overlay.muscle_stiffness.value == pytest.approx(np.mean(springs), rel=1e-6)
+    assert overlay.params.muscle_stiffness == overlay.muscle_stiffness.value
+
+
 @pytest.mark.parametrize("ball", [True, False], ids=["ball", "plate"])
 def test_the_muscles_stiffness_is_recovered_and_its_absence_too(ball):
     """The spring (-1120 / -2808 1/s^2 on plant 1: a 5-8 Hz plate) within 10 % (measured 1-5 %),

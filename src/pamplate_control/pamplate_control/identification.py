@@ -557,9 +557,13 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     tau, delay = (weighted_mean([estimates[n][q] for n in AXES]) for q in ("valve_time_constant", "delay"))
     springless = tilt_gains(replace(base, muscle_stiffness=0.0))
     per_unit = tilt_gains(replace(base, muscle_stiffness=1.0)) - springless  # [1/s^2 per N m/rad]
-    stiffness = weighted_mean([
-        Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
-                 estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES)])
+    # The plain mean, not the inverse-variance one: each axis has its own pair of muscles, at
+    # its own pressure and length, so the two are different springs, and the design model's
+    # one stands for both (the weighted mean leant on the better-measured axis: designs
+    # 35-40 % soft on plants whose axes differ 2:1, docs/control.md).
+    per_axis = [(estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i] for i, n in enumerate(AXES)]
+    stiffness = Estimate(float(np.mean(per_axis)), 0.5 * float(np.hypot(
+        *[estimates[n]["tilt_gain"].std / abs(per_unit[i]) for i, n in enumerate(AXES)])))
     params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value,
                      muscle_stiffness=max(stiffness.value, 0.0))
     return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params),
