@@ -178,7 +178,7 @@ def true_tilt_gains(params, ball: bool) -> np.ndarray:
 def test_the_overlays_spring_is_the_mean_of_the_two_axes_springs():
     """Each axis has its own pair of muscles, at its own pressure and length: two springs, for
     which the design model's one stands as their mean, however much better one axis was
-    measured (the inverse-variance mean leant on that axis and made designs 35-40 % soft on
+    measured (the inverse-variance mean leant on that axis and made designs 33-41 % soft on
     plants whose axes differ 2:1, docs/control.md)."""
     springs, stds = (90.0, 45.0), (0.5, 50.0)  # [N m/rad], [1/s^2]: x measured 100 times finer
     estimates = {

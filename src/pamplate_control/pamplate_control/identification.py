@@ -537,8 +537,9 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     """plant.yaml has one valve gain and one time constant for both axes: the gain that fits
     both loop gains best in the log (their geometric mean, the geometry of ``base`` kept:
     J and K come from measured lengths and masses), the time constant and the delay as
-    inverse-variance means of the axes, and so the muscle stiffness that the axes' tilt gains
-    give on the base's inertia (0 when they give less: the plant has no negative spring)."""
+    inverse-variance means of the axes, and the muscle stiffness as the plain mean of what the
+    axes' tilt gains give on the base's inertia (0 when it is less: the plant has no negative
+    spring)."""
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
     for name, gain in zip(AXES, gains, strict=True):
         if not (np.isfinite(gain) and gain > 0):
@@ -560,7 +561,7 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     # The plain mean, not the inverse-variance one: each axis has its own pair of muscles, at
     # its own pressure and length, so the two are different springs, and the design model's
     # one stands for both (the weighted mean leant on the better-measured axis: designs
-    # 35-40 % soft on plants whose axes differ 2:1, docs/control.md).
+    # 33-41 % soft on plants whose axes differ 2:1, docs/control.md).
     per_axis = [(estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i] for i, n in enumerate(AXES)]
     stiffness = Estimate(float(np.mean(per_axis)), 0.5 * float(np.hypot(
         *[estimates[n]["tilt_gain"].std / abs(per_unit[i]) for i, n in enumerate(AXES)])))
