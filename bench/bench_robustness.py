@@ -67,6 +67,7 @@ from pamplate_control.closed_loop import Delay, run_rig  # noqa: E402
 from pamplate_control.config import load_controller_config  # noqa: E402
 from pamplate_control.control_loop import LoopDelays  # noqa: E402
 from pamplate_control.excitation import ExcitationConfig  # noqa: E402
+from pamplate_control.failsafe import ReferenceLimits  # noqa: E402
 from pamplate_control.identification import (  # noqa: E402
     LINEAR,
     ValveModel,
@@ -251,7 +252,8 @@ def circles(designs: list[PlantParams], config) -> list[Circle]:
     configs = config if isinstance(config, list) else [config] * len(designs)
     tracks = []
     for params, c in zip(designs, configs, strict=True):
-        fits = min(params.plate_width, params.plate_length) / 2 - c.failsafe.reference_edge_margin
+        limits = ReferenceLimits.of(params, c.failsafe)
+        fits = min(limits.half_width, limits.half_length)
         tracks.append(Circle(0.0, 0.0, min(CIRCLE_RADIUS, fits), CIRCLE_PERIOD))
     return tracks
 

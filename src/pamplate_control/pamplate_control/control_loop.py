@@ -153,14 +153,7 @@ class ControlLoop:
                 f"failsafe.reference_edge_margin must be below half the plate ({half} m), "
                 f"got {config.reference_edge_margin}"
             )
-        self.reference_limits = failsafe.ReferenceLimits(
-            params.plate_width / 2 - config.reference_edge_margin,
-            params.plate_length / 2 - config.reference_edge_margin,
-            config.max_plate_angle,
-            params.pressure_difference_limit,
-            params.valve_min_voltage - params.valve_neutral_voltage,
-            params.valve_max_voltage - params.valve_neutral_voltage,
-        )
+        self.reference_limits = failsafe.ReferenceLimits.of(params, config)
         self._reference_map = _reference_map(
             _taylor(np.linspace(0.0, config.reference_timeout, REFERENCE_CHECKS)), feedforward
         )

@@ -10,9 +10,13 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pamplate_runtime.stamps import clock_hint
+
+if TYPE_CHECKING:
+    from pamplate_sim.plant import PlantParams
 
 MODE_WAITING = 0
 MODE_ACTIVE = 1
@@ -137,6 +141,19 @@ class ReferenceLimits:
     max_pressure_difference: float  # [Pa] largest |dp| (the supply limit)
     input_low: float  # [V off neutral] valve range
     input_high: float
+
+    @classmethod
+    def of(cls, params: PlantParams, config: FailsafeConfig) -> ReferenceLimits:
+        """The limits of a controller designed on ``params``."""
+        margin = config.reference_edge_margin
+        return cls(
+            params.plate_width / 2 - margin,
+            params.plate_length / 2 - margin,
+            config.max_plate_angle,
+            params.pressure_difference_limit,
+            params.valve_min_voltage - params.valve_neutral_voltage,
+            params.valve_max_voltage - params.valve_neutral_voltage,
+        )
 
     @cached_property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:

@@ -562,9 +562,9 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     # its own pressure and length, so the two are different springs, and the design model's
     # one stands for both (the weighted mean leant on the better-measured axis: designs
     # 33-41 % soft on plants whose axes differ 2:1, docs/control.md).
-    per_axis = [(estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i] for i, n in enumerate(AXES)]
-    stiffness = Estimate(float(np.mean(per_axis)), 0.5 * float(np.hypot(
-        *[estimates[n]["tilt_gain"].std / abs(per_unit[i]) for i, n in enumerate(AXES)])))
+    x, y = (Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
+                     estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES))
+    stiffness = Estimate((x.value + y.value) / 2, math.hypot(x.std, y.std) / 2)
     params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value,
                      muscle_stiffness=max(stiffness.value, 0.0))
     return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params),
