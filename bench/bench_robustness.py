@@ -126,16 +126,14 @@ def per_plant(config, delays: np.ndarray) -> list:
 
 
 def true_designs(plants, config) -> tuple[list[PlantParams], list]:
-    """Each plant's design and controller on what it is: its plant.yaml values, the spring its
-    muscles' Tondu-Lopez model gives (``muscle_stiffness``, one per plant: the mean of its two
-    axes), its mean command delay, and its valves' dead band and its muscles' hysteresis
-    compensated as drawn (``config`` with those in its place)."""
+    """Each plant's design and controller on what it is: its plant.yaml values, the springs its
+    muscles' Tondu-Lopez model gives (``muscle_stiffness_x``, ``_y``), its mean command delay,
+    and its valves' dead band and its muscles' hysteresis compensated as drawn (``config`` with those in its place)."""
     e, n = plants.effects, len(plants.params)
     width = np.broadcast_to(e.axis("hysteresis_width"), (2, n))
     designs, configs = [], []
     for i, (params, c) in enumerate(zip(plants.params, per_plant(config, mean_delays(plants)), strict=True)):
-        spring = effect_terms(plants.take([i]).effects, params).stiffness
-        designs.append(replace(params, muscle_stiffness=float(np.mean(spring))))
+        designs.append(params.with_springs(*map(float, effect_terms(plants.take([i]).effects, params).stiffness[:, 0])))
         configs.append(replace(c, valve=replace(c.valve, dead_band=tuple(map(float, e.dead_band[:, i])),
                                                 hysteresis=tuple(map(float, e.hysteresis[:, i])),
                                                 hysteresis_width=tuple(map(float, width[:, i])))))

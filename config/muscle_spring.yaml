@@ -6,4 +6,5 @@
 /**:
   ros__parameters:
     plant:
-      muscle_stiffness: 38.97    # k_theta [N m/rad]
+      muscle_stiffness_x: 38.97  # k_theta [N m/rad], both pairs alike
+      muscle_stiffness_y: 38.97

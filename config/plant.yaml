@@ -30,9 +30,11 @@
       # |p_A - p_B| cannot exceed the supply pressure (6 bar; DMSP-10 rated to 8 bar).
       pressure_difference_limit: 6.0e+5  # [Pa]
       # Not in the paper: a tilt lengthens one muscle of a pair and shortens the other, so
-      # the pair is a spring, torque -k_theta theta. Tondu-Lopez (docs/model.md section 3):
+      # each pair is a spring, torque -k_theta theta, one per beam (its muscles' own pressure
+      # and length). Tondu-Lopez (docs/model.md section 3):
       # k_theta = 4 a (1 - eps0) p0 L^2 (pi D0^2/4) / l0, a = 3/tan^2(alpha0), here at a mean
       # pressure p0 = 1.5 bar and a muscle length l0 = 0.2 m (DMSP-10-200) that is 38.97.
       # 0 here: the paper's model (the default simulated plant and the design the demo and
       # the MPC targets are measured on). Identify yours and pass it as an overlay.
-      muscle_stiffness: 0.0        # k_theta [N m/rad]
+      muscle_stiffness_x: 0.0      # k_theta of beam x's pair [N m/rad]
+      muscle_stiffness_y: 0.0      # k_theta of beam y's pair [N m/rad]

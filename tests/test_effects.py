@@ -35,7 +35,7 @@ def test_all_effects_off_is_the_design_model_exactly():
 def test_a_level_offset_moves_where_the_ball_rests():
     level = 0.01
     # without the muscles' spring, which holds the angle the IMU reads, not the tilt
-    params = replace(PARAMS, muscle_stiffness=0.0)
+    params = PARAMS.with_springs(0.0)
     plant = BatchPlant(params, np.zeros((2, 10)), effects=PlantEffects(level_offset=[[level, 0.0], [0.0, 0.0]]))
     rates = plant.state_derivative(np.full((2, 2), NEUTRAL))
     # the level plant accelerates the ball as a plate tilted by the offset would
@@ -57,16 +57,16 @@ def test_contraction_makes_the_pair_a_spring_of_the_tondu_lopez_stiffness():
 
 
 def test_the_spring_overlay_is_the_effects_spring_at_the_middle_of_its_range():
-    # config/muscle_spring.yaml's lumped spring (plant.muscle_stiffness; plant.yaml keeps 0,
+    # config/muscle_spring.yaml's lumped springs (plant.muscle_stiffness_x, _y; plant.yaml keeps 0,
     # the paper's model) is the effect's Tondu-Lopez spring at the middle of REALISTIC's mean
     # pressure and muscle length; without a muscle length the effect keeps the plant's spring
     overlay = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"]
     sprung = replace(PARAMS, **overlay)
     middle = {name: np.mean(REALISTIC[name]) for name in ("muscle_length", "mean_pressure")}
-    assert effect_terms(PlantEffects(**middle), PARAMS).stiffness[0, 0] == pytest.approx(
-        sprung.muscle_stiffness, rel=1e-3
-    )
-    np.testing.assert_array_equal(effect_terms(PlantEffects(), sprung).stiffness, sprung.muscle_stiffness)
+    np.testing.assert_allclose(effect_terms(PlantEffects(**middle), PARAMS).stiffness[:, 0], sprung.springs,
+                               rtol=1e-3)
+    uneven = sprung.with_springs(30.0, 50.0)  # each axis keeps its own
+    np.testing.assert_array_equal(effect_terms(PlantEffects(), uneven).stiffness, [[30.0], [50.0]])
 
 
 def test_hysteresis_gives_a_loop_of_the_configured_width():
@@ -143,6 +143,15 @@ def test_the_sampler_is_seeded_and_within_bounds():
     assert a.effects.level_offset.shape == (2, 20)
     assert sample_plants(PARAMS, 20, seed=4).params != a.params
     assert "seed 3" in a.describe(0, PARAMS)
+
+
+def test_seed_15_draws_the_plants_the_benchmark_tables_name():
+    # docs/control.md names the benchmark's plants by their index in seed 15's draw (plant 11:
+    # valve gain x0.887, level offset 0.15 and 0.82 deg); a new plant.yaml field must not shift it
+    plants = sample_plants(PARAMS, 200, seed=15)
+    assert plants.params[11].valve_gain / PARAMS.valve_gain == pytest.approx(0.886980, abs=1e-6)
+    np.testing.assert_allclose(plants.effects.level_offset[:, 11], [0.00267136, 0.01434694], atol=1e-8)
+    assert plants.command_delay[199] == pytest.approx(0.0174238, abs=1e-7)
 
 
 def test_taking_plants_keeps_each_plant_whole():

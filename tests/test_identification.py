@@ -165,34 +165,34 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed, ball):
 
 #: [N m/rad] the shipped spring overlay's muscle stiffness (the Tondu-Lopez pair at mid-range).
 SPRING = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"][
-    "muscle_stiffness"]
+    "muscle_stiffness_x"]
 
 
 def true_tilt_gains(params, ball: bool) -> np.ndarray:
     """(x, y) d theta_ddot / d theta of the plant: the linear model's, or -k_theta / J without a ball."""
     if ball:
         return tilt_gains(params)
-    return -params.muscle_stiffness / np.array([params.plate_inertia_x, params.plate_inertia_y])
+    return -np.array(params.springs) / np.array([params.plate_inertia_x, params.plate_inertia_y])
 
 
-def test_the_overlays_spring_is_the_mean_of_the_two_axes_springs():
-    """Each axis has its own pair of muscles, at its own pressure and length: two springs, for
-    which the design model's one stands as their mean, however much better one axis was
-    measured (the inverse-variance mean leant on that axis and made designs 33-41 % soft on
-    plants whose axes differ 2:1, docs/control.md)."""
+def test_the_overlay_has_each_axis_its_own_spring():
+    """Each axis has its own pair of muscles, at its own pressure and length: two springs, each
+    from its own axis's tilt gain, however much better the other axis was measured (one spring
+    for both, the inverse-variance mean, made designs 33-41 % soft on plants whose axes differ
+    2:1; the plain mean overshot: docs/control.md)."""
     springs, stds = (90.0, 45.0), (0.5, 50.0)  # [N m/rad], [1/s^2]: x measured 100 times finer
     estimates = {
         name: {
             "loop_gain": Estimate(loop_gains(NOMINAL)[i], 1.0),
             "valve_time_constant": Estimate(NOMINAL.valve_time_constant, 1e-3),
             "delay": Estimate(0.01, 1e-3),
-            "tilt_gain": Estimate(tilt_gains(replace(NOMINAL, muscle_stiffness=springs[i]))[i], stds[i]),
+            "tilt_gain": Estimate(tilt_gains(NOMINAL.with_springs(springs[i]))[i], stds[i]),
         }
         for i, name in enumerate(AXES)
     }
     overlay = plant_overlay(estimates, NOMINAL)
-    assert overlay.muscle_stiffness.value == pytest.approx(np.mean(springs), rel=1e-6)
-    assert overlay.params.muscle_stiffness == overlay.muscle_stiffness.value
+    np.testing.assert_allclose([k.value for k in overlay.muscle_stiffness], springs, rtol=1e-6)
+    assert overlay.params.springs == tuple(k.value for k in overlay.muscle_stiffness)
 
 
 @pytest.mark.parametrize("ball", [True, False], ids=["ball", "plate"])
@@ -202,9 +202,8 @@ def test_the_muscles_stiffness_is_recovered_and_its_absence_too(ball):
     say so (within 5 % of the spring's). The controller is designed with the spring overlay:
     the springless design lost the plate (1 rad) and the ball on this plant."""
     plant = random_plant(SEEDS[0])
-    plant = replace(plant, params=replace(plant.params, muscle_stiffness=SPRING))
-    recorded = excited_run(plant, DURATION, seed=SEEDS[0], ball=ball,
-                           design=replace(NOMINAL, muscle_stiffness=SPRING))
+    plant = replace(plant, params=plant.params.with_springs(SPRING))
+    recorded = excited_run(plant, DURATION, seed=SEEDS[0], ball=ball, design=NOMINAL.with_springs(SPRING))
     result = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff)
     springless = experiment(SEEDS[0], ball)
     for i, name in enumerate(AXES):
@@ -214,8 +213,9 @@ def test_the_muscles_stiffness_is_recovered_and_its_absence_too(ball):
         none = true_tilt_gains(springless[0].params, ball)[i]
         assert abs(springless[2][name].estimates["tilt_gain"].value - none) < 0.05 * abs(spring), name
     estimates = {name: axis.estimates for name, axis in result.items()}
-    assert plant_overlay(estimates, plant.params).muscle_stiffness.value == pytest.approx(SPRING, rel=0.10)
-    assert plant_overlay({n: a.estimates for n, a in springless[2].items()}, NOMINAL).params.muscle_stiffness < \
+    for k in plant_overlay(estimates, plant.params).muscle_stiffness:
+        assert k.value == pytest.approx(SPRING, rel=0.10)
+    assert max(plant_overlay({n: a.estimates for n, a in springless[2].items()}, NOMINAL).params.springs) < \
         0.05 * SPRING
 
 

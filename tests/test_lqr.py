@@ -50,9 +50,9 @@ def test_discrete_design_is_stable_and_matches_python_control():
 def test_open_loop_is_unstable_and_feedback_has_the_stabilizing_sign():
     # the ball's weight tips the plate: poles near +-3.5 rad/s without the muscles' spring,
     # +-0.34 rad/s against it (sqrt(5/7 g m_b g / k_theta))
-    sprung = replace(PARAMS, muscle_stiffness=38.97)  # Tondu-Lopez at 1.5 bar, 0.2 m (plant.yaml)
+    sprung = PARAMS.with_springs(38.97)  # Tondu-Lopez at 1.5 bar, 0.2 m (plant.yaml)
     assert np.linalg.eigvals(linear_model(sprung)[0]).real.max() == pytest.approx(
-        np.sqrt(5 / 7 * PARAMS.gravity * PARAMS.ball_mass * PARAMS.gravity / sprung.muscle_stiffness), rel=0.05
+        np.sqrt(5 / 7 * PARAMS.gravity * PARAMS.ball_mass * PARAMS.gravity / sprung.muscle_stiffness_x), rel=0.05
     )
     assert np.linalg.eigvals(linear_model(PARAMS)[0]).real.max() > 3.0  # plant.yaml: no spring
     gain = design_lqr(PARAMS, 0.005, *bryson_weights(LIMITS)).gain
@@ -64,8 +64,6 @@ def test_open_loop_is_unstable_and_feedback_has_the_stabilizing_sign():
 def test_default_config_design_is_stable_at_other_rates():
     config = load_controller_config(CONFIG / "controller.yaml")
     for rate in (100.0, 200.0, 500.0):
-        from dataclasses import replace
-
         result = design(PARAMS, replace(config, rate=rate))
         assert result.period == pytest.approx(1 / rate)
         assert np.abs(result.closed_loop_poles).max() < 1.0

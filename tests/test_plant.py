@@ -54,7 +54,7 @@ def test_energy_is_conserved_without_torque(params, spring):
     # large motion (without the spring the plate turns by ~0.5 rad, the ball rolls ~0.3 m):
     # the energy stays within 1e-10 of the kinetic energy it exchanges. A wrong sign in any
     # coupling term breaks this.
-    params = replace(params, muscle_stiffness=MUSCLE_SPRING if spring else 0.0)
+    params = params.with_springs(MUSCLE_SPRING, 0.6 * MUSCLE_SPRING) if spring else params.with_springs(0.0)
     x0 = np.array([0.02, 0.05, -0.03, 0.02, 0.01, -0.02, -0.005, 0.03, 0.0, 0.0])
     result = simulate(params, x0, neutral(params), 1.0, method="DOP853", rtol=1e-12, atol=1e-14, dense_output=True)
     states = result.sol(np.linspace(0.0, 1.0, 401)).T
@@ -64,7 +64,8 @@ def test_energy_is_conserved_without_torque(params, spring):
     assert np.max(np.abs(energy - energy[0])) < 1e-10 * exchanged
     if spring:  # the spring holds the plate near level, and its energy is part of the balance
         assert np.max(np.abs(states[:, 4])) < 0.02
-        spring_energy = 0.5 * params.muscle_stiffness * (states[:, 4] ** 2 + states[:, 6] ** 2)
+        spring_energy = 0.5 * (params.muscle_stiffness_x * states[:, 4] ** 2
+                               + params.muscle_stiffness_y * states[:, 6] ** 2)
         assert np.ptp(spring_energy) > 0.1 * exchanged
     else:
         assert np.max(np.abs(states[:, 4])) > 0.3
@@ -87,7 +88,7 @@ def test_energy_check_detects_the_papers_eq9_spin(params):
 def test_positive_valve_voltage_raises_the_plus_edge(params):
     # The paper's plate has no stiffness (a double integrator driven by dp), so a small
     # step for a short time: 0.2 V for 0.1 s tilts it by a few hundredths of a radian.
-    params = replace(params, muscle_stiffness=0.0)
+    params = params.with_springs(0.0)
     for k, (_, _, i_ang, i_rate, i_dp) in enumerate((AXIS_X, AXIS_Y)):
         u = neutral(params).copy()
         u[k] += 0.2
@@ -99,7 +100,7 @@ def test_positive_valve_voltage_raises_the_plus_edge(params):
 
 
 def test_ball_rolls_downhill(params):
-    params = replace(params, muscle_stiffness=0.0)  # the plate stays where it is put
+    params = params.with_springs(0.0)  # the plate stays where it is put
     for i_pos, i_vel, i_ang, _, _ in (AXIS_X, AXIS_Y):
         tilted = np.zeros(STATE_SIZE)
         tilted[i_ang] = 0.05  # + edge up, plate at rest
@@ -140,7 +141,7 @@ def test_numerical_jacobian_matches_closed_form(params):
 
 
 def test_papers_simplified_model_drops_only_ball_weight_couplings(params):
-    params = replace(params, muscle_stiffness=0.0)  # the paper's muscles are no spring
+    params = params.with_springs(0.0)  # the paper's muscles are no spring
     a, b = linear_model(params)
     a_s, b_s = linear_model(params, simplified=True)
     assert np.array_equal(b, b_s)
@@ -177,16 +178,33 @@ def test_small_signal_response_matches_linear_model(params):
 
 def test_the_muscle_spring_is_in_the_linear_model(params):
     # theta_ddot / theta of the full model: the spring's -k / J beside the ball's m_b g r / J
-    params = replace(params, muscle_stiffness=MUSCLE_SPRING)
+    params = params.with_springs(MUSCLE_SPRING)
     a, _ = linear_model(params)
-    a_free, _ = linear_model(replace(params, muscle_stiffness=0.0))
+    a_free, _ = linear_model(params.with_springs(0.0))
     for _, _, i_ang, i_rate, _ in (AXIS_X, AXIS_Y):
         change = a[:, i_ang] - a_free[:, i_ang]
         assert change[i_rate] < 0 and np.count_nonzero(change) == 2  # plate and (through c) ball
     # the fastest open-loop poles: the spring's natural frequency sqrt(k / J_p), 45 rad/s on y
-    assert np.sqrt(params.muscle_stiffness / params.plate_inertia_y) == pytest.approx(
+    assert np.sqrt(params.muscle_stiffness_y / params.plate_inertia_y) == pytest.approx(
         np.abs(np.linalg.eigvals(a)).max(), rel=0.05
     )
+
+
+def test_each_muscle_pair_is_its_own_spring(params):
+    # beam x's spring only in beam x's rows, beam y's only in y's, in the linear model and the
+    # nonlinear one (a stiffer x pair returns a tilted x faster; y as without a spring)
+    a_free, _ = linear_model(params.with_springs(0.0))
+    a_x, _ = linear_model(params.with_springs(MUSCLE_SPRING, 0.0))
+    a_y, _ = linear_model(params.with_springs(0.0, MUSCLE_SPRING))
+    np.testing.assert_array_equal((a_x - a_free)[list(AXIS_Y)], 0.0)
+    np.testing.assert_array_equal((a_y - a_free)[list(AXIS_X)], 0.0)
+    assert (a_x - a_free)[AXIS_X[3], AXIS_X[2]] < 0 and (a_y - a_free)[AXIS_Y[3], AXIS_Y[2]] < 0
+    tilted = np.zeros(STATE_SIZE)
+    tilted[[AXIS_X[2], AXIS_Y[2]]] = 0.01
+    both = [derivatives(tilted, neutral(params), p) for p in (params.with_springs(MUSCLE_SPRING, 0.0),
+                                                              params.with_springs(0.0))]
+    assert both[0][AXIS_X[3]] < both[1][AXIS_X[3]]
+    assert both[0][AXIS_Y[3]] == both[1][AXIS_Y[3]]
 
 
 def test_ball_on_plate_edges(params):

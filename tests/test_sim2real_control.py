@@ -39,7 +39,7 @@ def test_the_compensation_is_the_steady_state_of_the_disturbances():
     # a level offset is held by tilting the plate back (gravity then sees it level), against
     # the muscles' spring, which sees the tilt; a valve offset by its opposite
     np.testing.assert_allclose(shift[[4, 6]], -level, atol=1e-12)
-    held = -PARAMS.muscle_stiffness * level / PARAMS.torque_gain  # [Pa] K dp = k theta
+    held = -np.array(PARAMS.springs) * level / PARAMS.torque_gain  # [Pa] K dp = k theta
     np.testing.assert_allclose(shift[[8, 9]], held, rtol=1e-9)
     np.testing.assert_allclose(np.delete(shift, [4, 6, 8, 9]), 0.0, atol=1e-9)
     np.testing.assert_allclose(u_shift, -offset + held / PARAMS.valve_gain, atol=1e-12)
@@ -95,7 +95,7 @@ def test_twenty_milliseconds_designed_for_survive_a_twofold_loop_gain_error():
     # spring-free plant it was made for: unstable at x2 (against the muscles' spring it is 0.998 too).
     earlier = replace(CONTROLLER, bryson=replace(CONTROLLER.bryson, voltage=0.3),
                       disturbance=replace(CONTROLLER.disturbance, input_drift=0.1))
-    free = replace(PARAMS, muscle_stiffness=0.0)
+    free = PARAMS.with_springs(0.0)
     assert spectral_radius(build_loop(free, replace(earlier, delay=LoopDelays(0.02, 0.0))), 0.02, 2.0) > 1.0
 
 
@@ -133,3 +133,17 @@ def test_a_muscle_hysteresis_makes_a_limit_cycle_that_its_compensation_removes()
         assert not run.left_plate.any()
         means.append(error(run)[run.t >= 3.0, 0].mean())
     assert means[0] > 0.005 and means[1] < 0.001, means  # measured: 11.8 mm without, 0.24 mm with
+
+
+def test_each_axis_designed_on_its_own_spring_does_not_overshoot():
+    # Beam x's muscles stiffer than beam y's (90 and 40 N m/rad: the drawn plants' pairs differ up
+    # to 2.1:1), 12.5 ms of command delay designed for, 10 cm start along x. Designed on each
+    # pair's spring the ball overshoots by 3.9 mm (measured); on one spring for both, their
+    # mean, by 12.4 mm, and it takes 0.8 s longer to settle (docs/control.md, session 23).
+    plant = PARAMS.with_springs(90.0, 40.0)
+    delayed = replace(CONTROLLER, delay=LoopDelays(0.0125, 0.0))
+    run = run_rig(PARAMS, delayed, TOUCH, IMU, [start(0.1)] * 2, 3.0, seed=3, plant_params=[plant] * 2,
+                  command_delay=0.0125, designs=[plant, PARAMS.with_springs(65.0)])
+    assert not run.left_plate.any()
+    per_axis, mean = -run.states[:, :, 0].min(axis=0)
+    assert per_axis < 0.006 and mean > 0.008, (per_axis, mean)

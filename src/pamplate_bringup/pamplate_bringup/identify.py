@@ -40,7 +40,7 @@ from pamplate_control.identification import (
     identify,
     plant_overlay,
 )
-from pamplate_sim.plant import PlantParams, load_plant_params
+from pamplate_sim.plant import SPRINGS, PlantParams, load_plant_params
 from pamplate_sim.sensors import ImuConfig, load_sensor_configs
 
 from pamplate_bringup.experiment_data import ExperimentData
@@ -86,8 +86,8 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
         f"(identified loop gain / the base's, per axis: {overlay.gain_mismatch[0]:.4f}, {overlay.gain_mismatch[1]:.4f} "
         f"of this overlay's; far from 1: the base's geometry or masses are off)",
         f"# valve_time_constant = {overlay.valve_time_constant.value:.6g} +- {overlay.valve_time_constant.std:.2g} s",
-        f"# muscle_stiffness = {overlay.muscle_stiffness.value:.6g} +- {overlay.muscle_stiffness.std:.2g} N m/rad "
-        "(from the axes' tilt_gain on the base's inertia; written as 0 if below)",
+        *(f"# muscle_stiffness_{axis} = {k.value:.6g} +- {k.std:.2g} N m/rad (from axis {axis}'s tilt_gain on the "
+          "base's inertia; written as 0 if below)" for axis, k in zip("xy", overlay.muscle_stiffness, strict=True)),
         "# Estimates plant.yaml has no key for (identified.yaml has them all):",
     ]
     for axis, values in estimates.items():
@@ -95,7 +95,7 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
     body = {"/**": {"ros__parameters": {"plant": {
         "valve_gain": float(overlay.valve_gain.value),
         "valve_time_constant": float(overlay.valve_time_constant.value),
-        "muscle_stiffness": float(overlay.params.muscle_stiffness),
+        **{name: float(getattr(overlay.params, name)) for name in SPRINGS},
     }}}}
     return "\n".join(lines) + "\n" + yaml.safe_dump(body, sort_keys=False)
 

@@ -493,10 +493,10 @@ def loop_gains(params: PlantParams) -> np.ndarray:
 class Overlay:
     """What plant.yaml can hold of the estimates, on top of ``base``."""
 
-    params: PlantParams  # base with valve_gain, valve_time_constant and muscle_stiffness identified
+    params: PlantParams  # base with valve_gain, valve_time_constant and the springs identified
     valve_gain: Estimate  # [Pa/V]
     valve_time_constant: Estimate  # [s]
-    muscle_stiffness: Estimate  # [N m/rad]
+    muscle_stiffness: tuple[Estimate, Estimate]  # [N m/rad] beam x's pair, beam y's
     command_delay: Estimate  # [s] for controller.yaml delay.command
     gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
     #: controller.yaml valve.* identified (ValveModel), per axis (x, y): dead_band [V], hysteresis and
@@ -537,9 +537,8 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     """plant.yaml has one valve gain and one time constant for both axes: the gain that fits
     both loop gains best in the log (their geometric mean, the geometry of ``base`` kept:
     J and K come from measured lengths and masses), the time constant and the delay as
-    inverse-variance means of the axes, and the muscle stiffness as the plain mean of what the
-    axes' tilt gains give on the base's inertia (0 when it is less: the plant has no negative
-    spring)."""
+    inverse-variance means of the axes, and each axis's muscle stiffness from its own tilt gain
+    on the base's inertia (0 when it is less: the plant has no negative spring)."""
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
     for name, gain in zip(AXES, gains, strict=True):
         if not (np.isfinite(gain) and gain > 0):
@@ -556,17 +555,14 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
                           base.valve_gain * scale * 0.5 * float(np.hypot(*(gain_std / gains))))
 
     tau, delay = (weighted_mean([estimates[n][q] for n in AXES]) for q in ("valve_time_constant", "delay"))
-    springless = tilt_gains(replace(base, muscle_stiffness=0.0))
-    per_unit = tilt_gains(replace(base, muscle_stiffness=1.0)) - springless  # [1/s^2 per N m/rad]
-    # The plain mean, not the inverse-variance one: each axis has its own pair of muscles, at
-    # its own pressure and length, so the two are different springs, and the design model's
-    # one stands for both (the weighted mean leant on the better-measured axis: designs
-    # 33-41 % soft on plants whose axes differ 2:1, docs/control.md).
-    x, y = (Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
-                     estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES))
-    stiffness = Estimate((x.value + y.value) / 2, math.hypot(x.std, y.std) / 2)
-    params = replace(base, valve_gain=valve_gain.value, valve_time_constant=tau.value,
-                     muscle_stiffness=max(stiffness.value, 0.0))
+    springless = tilt_gains(base.with_springs(0.0))
+    per_unit = tilt_gains(base.with_springs(1.0)) - springless  # [1/s^2 per N m/rad]
+    # One spring per axis: each pair of muscles has its own pressure and length, and the two
+    # differ up to 2:1 (one spring for both, their mean, left designs that overshot: docs/control.md).
+    stiffness = tuple(Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
+                               estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES))
+    params = replace(base.with_springs(*(max(k.value, 0.0) for k in stiffness)), valve_gain=valve_gain.value,
+                     valve_time_constant=tau.value)
     return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params),
                    valve_estimates(estimates, valve_gain.value))
 

@@ -14,7 +14,7 @@ Plant (in the equations of motion):
 * ``torque_offset`` [N m]: unequal muscles of a pair, a constant torque.
 * ``muscle_length`` [m] with ``mean_pressure`` [Pa]: Tondu-Lopez force with the
   contraction the plate angle imposes (``eps = eps0 +- L theta / l0``): the pair's spring
-  follows from them (in place of ``plant.muscle_stiffness``, the design model's lumped
+  follows from them (in place of ``plant.muscle_stiffness_x``, ``_y``, the design model's lumped
   value), and the torque gain rises slightly with the angle.
 * ``hysteresis`` [Pa]: Bouc-Wen hysteresis of the pressure-force relation, half-width of
   the loop in pressure difference, reached within ``hysteresis_width`` [Pa] of travel.
@@ -47,7 +47,7 @@ EXTRA_STATES = 2
 class PlantEffects:
     level_offset: Any = 0.0  # [rad]
     torque_offset: Any = 0.0  # [N m]
-    muscle_length: Any = 0.0  # [m], 0: the plant's muscle_stiffness, no gain rise
+    muscle_length: Any = 0.0  # [m], 0: the plant's muscle_stiffness_x, _y, no gain rise
     mean_pressure: Any = 3.0e5  # [Pa] mean of the pair's two pressures (with muscle_length)
     hysteresis: Any = 0.0  # [Pa] half-width of the pressure-force loop
     hysteresis_width: Any = 2.0e4  # [Pa] pressure travel over which it builds up
@@ -101,7 +101,7 @@ class EffectTerms:
 
     level: np.ndarray
     torque_offset: np.ndarray
-    stiffness: np.ndarray  # [N m/rad] 4 a (1 - eps0) p0 L^2 A0 / l0; plant.muscle_stiffness when off
+    stiffness: np.ndarray  # [N m/rad] 4 a (1 - eps0) p0 L^2 A0 / l0; plant.muscle_stiffness_x, _y when off
     gain_rise: np.ndarray  # [1/rad^2] a L^2 / l0^2 / (a (1-eps0)^2 - b): relative gain lost per theta^2
     hysteresis: np.ndarray
     hysteresis_width: np.ndarray
@@ -124,7 +124,8 @@ def effect_terms(effects: PlantEffects, params) -> EffectTerms:
         inverse_length = np.where(length > 0, 1.0 / length, 0.0)
     tondu_lopez = 4.0 * a * (1.0 - eps0) * effects.axis("mean_pressure") * lever**2 * area * inverse_length
     # with a muscle length the effect's Tondu-Lopez spring replaces the plant's lumped one
-    stiffness = np.where(length > 0, tondu_lopez, np.asarray(params.muscle_stiffness, dtype=float))
+    lumped = np.stack([np.asarray(k, dtype=float) for k in params.springs]).reshape(2, -1)
+    stiffness = np.where(length > 0, tondu_lopez, lumped)
     gain_rise = a * (lever * inverse_length) ** 2 / np.asarray(params.muscle_force_factor)
     return EffectTerms(
         level=effects.axis("level_offset"),

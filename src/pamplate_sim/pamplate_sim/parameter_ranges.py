@@ -36,7 +36,8 @@ PLANT = {
     "plant.valve_min_voltage": Range(-10.0, 24.0),  # [V]
     "plant.valve_max_voltage": Range(-10.0, 24.0),  # [V]
     "plant.pressure_difference_limit": Range(1e4, 2e6),  # [Pa] 0.1-20 bar supply
-    "plant.muscle_stiffness": Range(0.0, 1e4),  # [N m/rad] 0 (the paper's model) to 50x Tondu-Lopez at 6 bar
+    "plant.muscle_stiffness_x": Range(0.0, 1e4),  # [N m/rad] 0 (the paper's model) to 50x Tondu-Lopez at 6 bar
+    "plant.muscle_stiffness_y": Range(0.0, 1e4),  # [N m/rad]
 }
 
 SIMULATOR = {

@@ -23,8 +23,9 @@ departs from the paper's printed equations, is in ``docs/model.md``; in short:
   the Tondu-Lopez static force of one muscle times the lever arm. The paper's Eq. 19
   has tan^2 and sin^2 in the numerators (a muscle force ~30x too small for a
   DMSP-10) and pi/2, which counts dp as each muscle's deviation (half p_A - p_B).
-  Less ``k_theta theta`` (``muscle_stiffness``, not in the paper): the tilt lengthens one
-  muscle and shortens the other, so the pair is a spring (docs/model.md, section 3).
+  Less ``k_theta theta`` (``muscle_stiffness_x``, ``_y``, not in the paper): the tilt
+  lengthens one muscle and shortens the other, so each pair is a spring of its own
+  (docs/model.md, section 3).
 * Valve and muscle pressure: first-order lag (Eq. 20),
   ``tau_v dp_dot + dp = K_v (u - u_neutral)``, with u clipped to the valve's input
   range and |dp| held within the supply pressure.
@@ -67,6 +68,8 @@ INPUT_NAMES = ("valve_x", "valve_y")
 #: Index of (position, velocity, angle, angular rate, pressure) for each axis.
 AXIS_X = (0, 1, 4, 5, 8)
 AXIS_Y = (2, 3, 6, 7, 9)
+#: The muscle pairs' springs, beam x's and beam y's (each pair at its own pressure and length).
+SPRINGS = ("muscle_stiffness_x", "muscle_stiffness_y")
 
 
 def _doc(unit: str, description: str) -> dict[str, str]:
@@ -94,16 +97,17 @@ class PlantParams:
     valve_min_voltage: float = field(metadata=_doc("V", "lowest valve input; lower commands are clipped"))
     valve_max_voltage: float = field(metadata=_doc("V", "highest valve input; higher commands are clipped"))
     pressure_difference_limit: float = field(metadata=_doc("Pa", "largest |p_A - p_B| (supply pressure)"))
-    muscle_stiffness: float = field(
-        metadata=_doc("N m/rad", "k_theta, the pair's angular stiffness: torque -k_theta theta (Tondu-Lopez, >= 0)")
+    muscle_stiffness_x: float = field(
+        metadata=_doc("N m/rad", "k_theta of beam x's muscle pair: torque -k_theta theta (Tondu-Lopez, >= 0)")
     )
+    muscle_stiffness_y: float = field(metadata=_doc("N m/rad", "k_theta of beam y's muscle pair (>= 0)"))
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = np.asarray(getattr(self, f.name), dtype=float)
             if not np.all(np.isfinite(value)):
                 raise ValueError(f"plant.{f.name} must be finite, got {value}")
-            if f.name == "muscle_stiffness":
+            if f.name in SPRINGS:
                 if np.any(value < 0):
                     raise ValueError(f"plant.{f.name} must be >= 0, got {value}")
             elif f.name not in ("valve_min_voltage", "valve_neutral_voltage") and np.any(value <= 0):
@@ -180,6 +184,15 @@ class PlantParams:
         return math.pi / 4.0 * self.lever_arm * self.muscle_diameter**2 * self.muscle_force_factor
 
     @property
+    def springs(self) -> tuple[float, float]:
+        """(k_theta of beam x, of beam y) [N m/rad]."""
+        return self.muscle_stiffness_x, self.muscle_stiffness_y
+
+    def with_springs(self, x: float, y: float | None = None) -> PlantParams:
+        """These parameters with beam x's spring ``x`` and beam y's ``y`` (default: ``x`` too) [N m/rad]."""
+        return replace(self, muscle_stiffness_x=x, muscle_stiffness_y=x if y is None else y)
+
+    @property
     def voltage_span(self) -> tuple[float, float]:
         """Largest valve-voltage excursion below and above neutral [V]."""
         return (
@@ -230,7 +243,7 @@ class _Constants:
     m12: np.ndarray  # -c
     m22_centred: np.ndarray  # (J_px, J_py) + J_b + m_b r^2, shape (2, *param_shape)
     torque_gain: np.ndarray
-    stiffness: np.ndarray  # [N m/rad] muscle_stiffness
+    stiffness: np.ndarray  # [N m/rad] (muscle_stiffness_x, _y), shape (2, *param_shape)
     pressure_limit: np.ndarray
     valve_gain: np.ndarray
     valve_time_constant: np.ndarray
@@ -256,7 +269,7 @@ def _constants(p: PlantParams, ball: bool = True) -> _Constants:
             m12=-np.asarray(p.ball_coupling) * ball,
             m22_centred=inertia + (p.ball_inertia + mb * r**2) * ball,
             torque_gain=np.asarray(p.torque_gain),
-            stiffness=np.asarray(p.muscle_stiffness, dtype=float),
+            stiffness=np.stack([np.asarray(k, dtype=float) for k in p.springs]),
             pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
             valve_gain=np.asarray(p.valve_gain, dtype=float),
             valve_time_constant=np.asarray(p.valve_time_constant, dtype=float),
@@ -313,10 +326,11 @@ def derivatives_axis_first(
     c = _constants(p, ball)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
     axes, params_shape = c.m22_centred.shape[:1], c.m22_centred.shape[1:]
-    m22_centred = c.m22_centred.reshape(axes + (1,) * (s.ndim - c.m22_centred.ndim) + params_shape)
+    middle = (1,) * (s.ndim - c.m22_centred.ndim)
+    m22_centred = c.m22_centred.reshape(axes + middle + params_shape)
     held_dp = np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
     if effects is None:
-        torque, tilt = c.torque_gain * held_dp - c.stiffness * ang, ang
+        torque, tilt = c.torque_gain * held_dp - c.stiffness.reshape(axes + middle + params_shape) * ang, ang
     else:
         z = s[10:12] if effects.hysteretic else None
         torque, tilt = muscle_torque(ang, held_dp, z, c.torque_gain, effects), ang + effects.level
@@ -351,12 +365,14 @@ def total_energy(state: np.ndarray, p: PlantParams) -> np.ndarray:
     s = np.asarray(state, dtype=float)
     mb, r, g = p.ball_mass, p.ball_radius, p.gravity
     energy = 0.0
-    for inertia, (i_pos, i_vel, i_ang, i_rate, _) in ((p.plate_inertia_x, AXIS_X), (p.plate_inertia_y, AXIS_Y)):
+    for inertia, spring, (i_pos, i_vel, i_ang, i_rate, _) in zip(
+        (p.plate_inertia_x, p.plate_inertia_y), p.springs, (AXIS_X, AXIS_Y), strict=True
+    ):
         pos, vel, ang, rate = s[..., i_pos], s[..., i_vel], s[..., i_ang], s[..., i_rate]
         plate = 0.5 * inertia * rate**2
         ball_translation = 0.5 * mb * (vel**2 - 2.0 * r * vel * rate + (r**2 + pos**2) * rate**2)
         ball_spin = 0.5 * p.ball_inertia * (vel / r - rate) ** 2
-        potential = mb * g * (pos * np.sin(ang) + r * np.cos(ang)) + 0.5 * p.muscle_stiffness * ang**2
+        potential = mb * g * (pos * np.sin(ang) + r * np.cos(ang)) + 0.5 * spring * ang**2
         energy = energy + plate + ball_translation + ball_spin + potential
     return energy
 
@@ -380,8 +396,8 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
     mb, r, g = p.ball_mass, p.ball_radius, p.gravity
     a = np.zeros((STATE_SIZE, STATE_SIZE))
     b = np.zeros((STATE_SIZE, 2))
-    for k, (inertia, (i_pos, i_vel, i_ang, i_rate, i_dp)) in enumerate(
-        ((p.plate_inertia_x, AXIS_X), (p.plate_inertia_y, AXIS_Y))
+    for k, (inertia, spring, (i_pos, i_vel, i_ang, i_rate, i_dp)) in enumerate(
+        zip((p.plate_inertia_x, p.plate_inertia_y), p.springs, (AXIS_X, AXIS_Y), strict=True)
     ):
         a[i_pos, i_vel] = 1.0
         a[i_ang, i_rate] = 1.0
@@ -398,7 +414,7 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
                 ]
             )
             # Right-hand side, linear in (pos, ang, dp): f1 = -mb g ang; f2 = K dp - k ang - mb g (pos - r ang).
-            rhs = np.array([[0.0, -mb * g, 0.0], [-mb * g, mb * g * r - p.muscle_stiffness, p.torque_gain]])
+            rhs = np.array([[0.0, -mb * g, 0.0], [-mb * g, mb * g * r - spring, p.torque_gain]])
             acc = np.linalg.solve(m, rhs)
             for row, i_out in ((0, i_vel), (1, i_rate)):
                 a[i_out, i_pos], a[i_out, i_ang], a[i_out, i_dp] = acc[row]
@@ -411,7 +427,7 @@ def level_offset_columns(p: PlantParams) -> np.ndarray:
     """(10, 2): what a level offset of each axis does in :func:`linear_model` (per rad).
     Gravity sees it as plate angle (the ball rolls, its weight's lever changes), the
     muscles' spring does not: it acts on the angle between plate and frame."""
-    return linear_model(replace(p, muscle_stiffness=0.0))[0][:, [AXIS_X[2], AXIS_Y[2]]]
+    return linear_model(p.with_springs(0.0))[0][:, [AXIS_X[2], AXIS_Y[2]]]
 
 
 def numerical_jacobian(p: PlantParams, step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

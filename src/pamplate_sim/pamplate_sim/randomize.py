@@ -15,15 +15,19 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from pamplate_sim.effects import PlantEffects
-from pamplate_sim.plant import PlantParams
+from pamplate_sim.plant import SPRINGS, PlantParams
 
 #: Parameters not randomised: physical constants and the valve's electrical range.
-# muscle_stiffness too: the effects draw the spring (Tondu-Lopez from muscle_length and
-# mean_pressure) in its place, and plant.yaml's is 0 (no ratio to draw around).
-FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage", "muscle_stiffness")
+# The muscles' springs too: the effects draw them (Tondu-Lopez from muscle_length and
+# mean_pressure) in their place, and plant.yaml's are 0 (no ratio to draw around).
+FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_voltage", *SPRINGS)
 
 #: The plant.yaml parameters the sampler draws.
 RANDOMISED = tuple(f.name for f in fields(PlantParams) if f.name not in FIXED)
+#: A factor is drawn for each plant.yaml field, the FIXED ones too, and one for the two springs
+#: together: they were one field when the benchmark's draws were documented, and so a seed still
+#: draws the plants docs/control.md names.
+_FACTORS = tuple(f.name for f in fields(PlantParams) if f.name != SPRINGS[1])
 
 #: Ranges (low, high) of the effects, per axis and plant; docs/model.md says why.
 REALISTIC: dict[str, tuple[float, float]] = {
@@ -109,11 +113,9 @@ def sample_plants(
     for _ in range(n):
         # a draw that gives a muscle unable to pull (braid angle too steep) is drawn again
         while True:
-            factors = rng.uniform(1 - spread, 1 + spread, len(fields(PlantParams)))
+            factors = rng.uniform(1 - spread, 1 + spread, len(_FACTORS))
             changes = {
-                f.name: getattr(nominal, f.name) * k
-                for f, k in zip(fields(PlantParams), factors, strict=True)
-                if f.name not in FIXED
+                name: getattr(nominal, name) * k for name, k in zip(_FACTORS, factors, strict=True) if name not in FIXED
             }
             try:
                 params.append(replace(nominal, **changes))
