@@ -124,8 +124,7 @@ def effect_terms(effects: PlantEffects, params) -> EffectTerms:
         inverse_length = np.where(length > 0, 1.0 / length, 0.0)
     tondu_lopez = 4.0 * a * (1.0 - eps0) * effects.axis("mean_pressure") * lever**2 * area * inverse_length
     # with a muscle length the effect's Tondu-Lopez spring replaces the plant's lumped one
-    lumped = np.stack([np.asarray(k, dtype=float) for k in params.springs]).reshape(2, -1)
-    stiffness = np.where(length > 0, tondu_lopez, lumped)
+    stiffness = np.where(length > 0, tondu_lopez, np.asarray(params.springs, dtype=float).reshape(2, -1))
     gain_rise = a * (lever * inverse_length) ** 2 / np.asarray(params.muscle_force_factor)
     return EffectTerms(
         level=effects.axis("level_offset"),

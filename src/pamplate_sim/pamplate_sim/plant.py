@@ -269,7 +269,7 @@ def _constants(p: PlantParams, ball: bool = True) -> _Constants:
             m12=-np.asarray(p.ball_coupling) * ball,
             m22_centred=inertia + (p.ball_inertia + mb * r**2) * ball,
             torque_gain=np.asarray(p.torque_gain),
-            stiffness=np.stack([np.asarray(k, dtype=float) for k in p.springs]),
+            stiffness=np.asarray(p.springs, dtype=float),
             pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
             valve_gain=np.asarray(p.valve_gain, dtype=float),
             valve_time_constant=np.asarray(p.valve_time_constant, dtype=float),
