@@ -36,7 +36,7 @@ from pamplate_sim.sensors import load_sensor_configs  # noqa: E402
 
 LAWS = ("lqr", "mpc")
 STARTS = (0.05, 0.10, 0.15)  # [m] off centre along x
-PERTURBED = ("ball_mass", "valve_gain", "lever_arm", "valve_time_constant")
+PERTURBED = ("ball_mass", "valve_gain_x", "valve_gain_y", "lever_arm", "valve_time_constant")
 SETTLED = 0.005  # [m]
 MAX_ANGLE = 0.1  # [rad] limits.max_plate_angle of config/reference.yaml
 

@@ -199,7 +199,7 @@ def identified(plants, effects: bool, design: PlantParams, duration: float, fall
         designs.append(overlay.params)
         delays.append(overlay.command_delay.value)
         valves.append(overlay.valve)
-        ratio = loop_gains(overlay.params) * overlay.gain_mismatch / loop_gains(plants.params[i])
+        ratio = loop_gains(overlay.params) / loop_gains(plants.params[i])
         truth = (f"dead band {plants.effects.dead_band[0, i]:.3f}, {plants.effects.dead_band[1, i]:.3f} V, "
                  f"hysteresis {plants.effects.hysteresis[0, i]:.0f}, {plants.effects.hysteresis[1, i]:.0f} Pa"
                  if effects else "none")

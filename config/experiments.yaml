@@ -101,16 +101,16 @@ scenarios:
       controller: {excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
                    delay.command: 0.01}
 
-  # The same on a simulated plant that is not the design model (valve 20 % stronger and
-  # slower than plant.yaml): what `identify` finds should be these values, not plant.yaml's.
+  # The same on a simulated plant that is not the design model (valves slower than plant.yaml's,
+  # x's 20 % stronger, y's 10 % weaker): what `identify` finds should be these values, not plant.yaml's.
   identify_mismatch:
     <<: *identification
-    description: identify_ball on a plant with valve_gain 1.33e5 Pa/V and valve_time_constant 0.06 s
+    description: identify_ball on a plant with valve gains 1.33e5 and 1.0e5 Pa/V and valve_time_constant 0.06 s
     parameters:
       reference: {trajectory: center}
       controller: {excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
                    delay.command: 0.01}
-      simulator: {plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
+      simulator: {plant.valve_gain_x: 1.3326e+5, plant.valve_gain_y: 0.99945e+5, plant.valve_time_constant: 0.06}
 
   # The plate alone (no ball; on the rig see docs/identification.md): the controller holds the
   # plate level from the IMU (mode: plate) and adds the same PRBS. `identify` fits the loop gain,
@@ -136,14 +136,14 @@ scenarios:
                    delay.command: 0.01}
       simulator: {ball: false}
 
-  # identify_plate on identify_mismatch's valve (20 % stronger and slower than plant.yaml).
+  # identify_plate on identify_mismatch's valves.
   identify_plate_mismatch:
     <<: *plate_identification
-    description: identify_plate on a plant with valve_gain 1.33e5 Pa/V and valve_time_constant 0.06 s
+    description: identify_plate on a plant with valve gains 1.33e5 and 1.0e5 Pa/V and valve_time_constant 0.06 s
     parameters:
       controller: {mode: plate, excitation.amplitude: 0.1, excitation.bit_period: 0.02, excitation.start: 1.0,
                    delay.command: 0.01}
-      simulator: {ball: false, plant.valve_gain: 1.3326e+5, plant.valve_time_constant: 0.06}
+      simulator: {ball: false, plant.valve_gain_x: 1.3326e+5, plant.valve_gain_y: 0.99945e+5, plant.valve_time_constant: 0.06}
 
 comparisons:
   laws: [law_lqr, law_mpc]

@@ -22,7 +22,10 @@
       lever_arm: 0.10              # L [m]
       # The paper's 1.1105 "Pa/V" is 1.1105 bar/V: 5 V off neutral then gives 5.6 bar,
       # just under a 6 bar supply, while 1.1 Pa could not move the plate at all.
-      valve_gain: 1.1105e+5        # K_v [Pa/V], per volt off neutral, steady state
+      # One per valve: an identified gain (pamplate-identify) also holds its beam's
+      # inertia error, and the beams' differ (docs/identification.md).
+      valve_gain_x: 1.1105e+5      # K_v of beam x's valve [Pa/V], per volt off neutral, steady state
+      valve_gain_y: 1.1105e+5      # K_v of beam y's valve [Pa/V]
       valve_time_constant: 0.05    # tau_v [s]
       valve_neutral_voltage: 5.0   # [V] spool centred (2.5 V PWM x 2)
       valve_min_voltage: 0.0       # [V]

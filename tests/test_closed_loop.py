@@ -63,7 +63,7 @@ def test_feedforward_reduces_the_tracking_error():
 def test_robust_to_plant_parameter_errors():
     varied = [
         replace(PARAMS, ball_mass=PARAMS.ball_mass * 1.3),
-        replace(PARAMS, valve_gain=PARAMS.valve_gain * 0.7),
+        PARAMS.with_valve_gains(PARAMS.valve_gain_x * 0.7),
         replace(PARAMS, valve_time_constant=PARAMS.valve_time_constant * 1.5),
     ]
     run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [offset(0.08, -0.05)] * 3, 5.0, seed=4, plant_params=varied)
@@ -104,7 +104,7 @@ def test_each_plant_runs_the_controller_given_for_it():
     # One controller per plant (bench_robustness.py --design-delay own, --identified): plant i
     # of the mixed batch runs exactly as in a batch where every plant has controller i.
     told = [replace(CONTROLLER, delay=replace(CONTROLLER.delay, command=d)) for d in (0.0, 0.02)]
-    designs = [PARAMS, replace(PARAMS, valve_gain=1.3 * PARAMS.valve_gain)]
+    designs = [PARAMS, PARAMS.with_valve_gains(1.3 * PARAMS.valve_gain_x)]
     start = [offset(0.05, 0.0)] * 2
     mixed = run_rig(PARAMS, told, TOUCH, IMU, start, 1.0, seed=7, command_delay=0.02, designs=designs)
     for i, (config, design) in enumerate(zip(told, designs, strict=True)):

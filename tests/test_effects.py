@@ -91,7 +91,7 @@ def test_valve_dead_band_asymmetry_and_flow_limit():
     effects = PlantEffects(dead_band=0.2, gain_asymmetry=[0.1, -0.1], max_pressure_rate=1e6)
     plant = BatchPlant(PARAMS, np.zeros((3, 10)), effects=effects)
     rates = plant.state_derivative(np.array([[NEUTRAL + 0.15, NEUTRAL], [NEUTRAL + 0.3, NEUTRAL - 0.3], [10.0, 0.0]]))
-    gain = PARAMS.valve_gain / PARAMS.valve_time_constant
+    gain = PARAMS.valve_gain_x / PARAMS.valve_time_constant
     assert rates[0, 8] == 0.0  # inside the dead band
     assert rates[1, 8] == pytest.approx(1.1 * 0.1 * gain) and rates[1, 9] == pytest.approx(-1.1 * 0.1 * gain)
     np.testing.assert_allclose(rates[2, 8:], [1e6, -1e6])  # flow saturation
@@ -149,7 +149,8 @@ def test_seed_15_draws_the_plants_the_benchmark_tables_name():
     # docs/control.md names the benchmark's plants by their index in seed 15's draw (plant 11:
     # valve gain x0.887, level offset 0.15 and 0.82 deg); a new plant.yaml field must not shift it
     plants = sample_plants(PARAMS, 200, seed=15)
-    assert plants.params[11].valve_gain / PARAMS.valve_gain == pytest.approx(0.886980, abs=1e-6)
+    # the two valve gains share one factor (they were one field)
+    np.testing.assert_allclose(np.array(plants.params[11].valve_gains) / PARAMS.valve_gains, 0.886980, atol=1e-6)
     np.testing.assert_allclose(plants.effects.level_offset[:, 11], [0.00267136, 0.01434694], atol=1e-8)
     assert plants.command_delay[199] == pytest.approx(0.0174238, abs=1e-7)
 

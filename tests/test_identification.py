@@ -119,7 +119,30 @@ def test_an_axis_whose_loop_gain_is_not_positive_gives_no_overlay():
     with pytest.raises(ValueError, match="axis y: the identified loop gain nan"):
         plant_overlay(estimates, NOMINAL)
     estimates["y"]["loop_gain"] = Estimate(357.0, 5.0)
-    assert plant_overlay(estimates, NOMINAL).valve_gain.value == pytest.approx(NOMINAL.valve_gain, rel=0.01)
+    np.testing.assert_allclose(loop_gains(plant_overlay(estimates, NOMINAL).params), [230.0, 357.0], rtol=1e-9)
+
+
+def test_the_overlay_has_each_axis_its_own_valve_gain():
+    """Each valve's gain from its own axis's loop gain: the design then has the loop gain each
+    axis was measured with. (One gain for both, their geometric mean, gave designs 0.68-1.50 of
+    the plants' loop gains where the beams' inertias were off by unlike amounts: docs/control.md.)"""
+    ratios, stds = np.array([1.3, 0.8]), np.array([1.0, 20.0])  # identified / nominal; [rad/s^2/V]
+    estimates = {
+        name: {
+            "loop_gain": Estimate(loop_gains(NOMINAL)[i] * ratios[i], stds[i]),
+            "valve_time_constant": Estimate(NOMINAL.valve_time_constant, 1e-3),
+            "delay": Estimate(0.01, 1e-3),
+            "tilt_gain": Estimate(tilt_gains(NOMINAL)[i], 1.0),
+        }
+        for i, name in enumerate(AXES)
+    }
+    overlay = plant_overlay(estimates, NOMINAL)
+    np.testing.assert_allclose(loop_gains(overlay.params), loop_gains(NOMINAL) * ratios, rtol=1e-9)
+    np.testing.assert_allclose(overlay.params.valve_gains, np.array(NOMINAL.valve_gains) * ratios, rtol=1e-9)
+    assert overlay.params.valve_gains == tuple(k.value for k in overlay.valve_gains)
+    # each gain as precise as its own axis's loop gain
+    np.testing.assert_allclose([k.std / k.value for k in overlay.valve_gains], stds / (loop_gains(NOMINAL) * ratios),
+                               rtol=1e-9)
 
 
 def test_the_lag_integral_is_the_exact_solution():
@@ -285,7 +308,8 @@ def test_the_identify_tool_reads_a_bag_and_writes_the_overlays(tmp_path):
     overlay = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
     expected = plant_overlay(combine([direct]), NOMINAL)
     # the bag's samples are the run's (its stamps in ns): the same answer to the fit's precision
-    assert overlay["valve_gain"] == pytest.approx(expected.params.valve_gain, rel=2e-3)
+    for name in ("valve_gain_x", "valve_gain_y"):
+        assert overlay[name] == pytest.approx(getattr(expected.params, name), rel=2e-3)
     assert overlay["valve_time_constant"] == pytest.approx(expected.params.valve_time_constant, rel=5e-3)
     delay = yaml.safe_load((out / "controller.yaml").read_text())["/**/controller"]["ros__parameters"]
     assert delay["delay"]["command"] == pytest.approx(plant.command_delay, abs=2e-3)

@@ -1,8 +1,8 @@
 """Identification of a bag the real graph recorded: simulator, controller, reference and
 recorder in lock-step, running config/experiments.yaml's ``identify_mismatch`` (the ball
 held at the centre) or ``identify_plate_mismatch`` (no ball, the plate held level:
-controller ``mode: plate``, simulator ``ball: false``), both on a simulated valve 20 %
-stronger and slower than plant.yaml's, then ``identify`` on the bag. (The plate bag's
+controller ``mode: plate``, simulator ``ball: false``), both on simulated valves slower than
+plant.yaml's, x's 20 % stronger and y's 10 % weaker, then ``identify`` on the bag. (The plate bag's
 estimates combined with a ball bag's: tests/test_identification.py, on the batch simulator.)
 
 The simulator node has no level offset and no randomised delay; its gyro bias is
@@ -38,7 +38,8 @@ def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_pa
     assert identify_main([str(run / "bag"), "--out", str(out), "--plant", str(CONFIG / "plant.yaml")]) == 0
     plant = yaml.safe_load((out / "plant.yaml").read_text())["/**"]["ros__parameters"]["plant"]
     report = (out / "identification.md").read_text()  # the fits, to trace a failure (one run gave 9237 Pa/V)
-    assert plant["valve_gain"] == pytest.approx(truth["valve_gain"], rel=0.05), report
+    for name in ("valve_gain_x", "valve_gain_y"):  # unlike valves: each its own
+        assert plant[name] == pytest.approx(truth[name], rel=0.05), report
     assert plant["valve_time_constant"] == pytest.approx(truth["valve_time_constant"], rel=0.05)
     identified = yaml.safe_load((out / "identified.yaml").read_text())
     assert identified["x"]["gyro_bias"]["value"] == pytest.approx(-0.0017, abs=1e-4)  # angular_velocity.y
@@ -53,4 +54,7 @@ def test_identify_finds_the_simulated_valve_from_a_recorded_bag(ros_node, tmp_pa
         # the least precise estimate: 7.05 to 7.28 where measured (docs/identification.md)
         assert identified[axis]["rolling_gain"]["value"] == pytest.approx(5 / 7 * 9.81, rel=0.05)
     nominal = load_plant_params(CONFIG / "plant.yaml")
-    assert nominal.valve_gain != pytest.approx(truth["valve_gain"], rel=0.05)  # the test can tell them apart
+    # the test can tell them apart: from plant.yaml, and one valve from the other
+    for name in ("valve_gain_x", "valve_gain_y"):
+        assert getattr(nominal, name) != pytest.approx(truth[name], rel=0.05)
+    assert truth["valve_gain_x"] != pytest.approx(truth["valve_gain_y"], rel=0.1)

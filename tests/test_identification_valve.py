@@ -93,8 +93,8 @@ def test_a_dead_band_and_hysteresis_are_identified_from_the_plate_alone():
         assert abs(e["delay"].value - COMMAND_DELAY) < 2e-3, name
         assert e["dead_band"].value == pytest.approx(DEAD_BAND, abs=0.01), name
         # h and w are in volts of q: H / K_v, W / K_v
-        assert e["hysteresis"].value * NOMINAL.valve_gain == pytest.approx(HYSTERESIS, rel=0.15), name
-        assert e["hysteresis_width"].value * NOMINAL.valve_gain == pytest.approx(WIDTH, rel=0.25), name
+        assert e["hysteresis"].value * NOMINAL.valve_gains[i] == pytest.approx(HYSTERESIS, rel=0.15), name
+        assert e["hysteresis_width"].value * NOMINAL.valve_gains[i] == pytest.approx(WIDTH, rel=0.25), name
     overlay = plant_overlay(combine([fits[BOTH]]), NOMINAL)
     for axis in range(2):
         assert overlay.valve["dead_band"][axis].value == pytest.approx(DEAD_BAND, abs=0.01)

@@ -42,7 +42,7 @@ def test_static_offset_needs_the_torque_of_the_ball_weight():
     # Ball at rest needs theta with g sin(theta) = 0 ... and the plate equation m_b g (x - r theta) = K dp.
     assert x_ref[4] == pytest.approx(0.0, abs=1e-12)
     assert torque == pytest.approx(PARAMS.ball_mass * PARAMS.gravity * 0.05, rel=1e-9)
-    assert u_ff[0] == pytest.approx(x_ref[8] / PARAMS.valve_gain, rel=1e-9)
+    assert u_ff[0] == pytest.approx(x_ref[8] / PARAMS.valve_gain_x, rel=1e-9)
     assert u_ff[1] == 0.0
 
 

@@ -49,10 +49,10 @@ def test_from_ten_centimetres_faster_than_lqr_and_within_the_plate_angle():
 #: delay margin). bench/bench_mpc.py runs all eight one-at-a-time corners.
 PERTURBED = (
     dict(ball_mass=1.2),
-    dict(valve_gain=0.8),
+    dict(valve_gain_x=0.8, valve_gain_y=0.8),
     dict(lever_arm=0.8),
     dict(valve_time_constant=1.2),
-    dict(ball_mass=0.8, valve_gain=1.2, lever_arm=1.2, valve_time_constant=0.8),
+    dict(ball_mass=0.8, valve_gain_x=1.2, valve_gain_y=1.2, lever_arm=1.2, valve_time_constant=0.8),
 )
 
 

@@ -287,7 +287,7 @@ def test_the_valve_step_rule_is_what_keeps_the_integrator_finite():
     for tau, stays_finite in ((step / 3.0, False), (2 * step, True)):
         plant = BatchPlant(replace(PLANT, valve_time_constant=tau), np.zeros((1, 10)), dt=step)
         plant.advance(command, 0.5)
-        settled = abs(plant.state[0, 8] - PLANT.valve_gain * 0.01) < 1.0
+        settled = abs(plant.state[0, 8] - PLANT.valve_gain_x * 0.01) < 1.0
         assert settled == stays_finite, tau
 
 
@@ -359,7 +359,7 @@ def test_a_design_failure_names_the_parameter(name, value, culprit):
 def test_an_unstabilizable_plant_is_named_as_such():
     config = ControllerConfig.from_parameters(CONTROLLER_VALUES)
     with pytest.raises(ValueError, match=r"plant\.\*"):
-        design(replace(PLANT, valve_gain=1e-300), config)
+        design(PLANT.with_valve_gains(1e-300), config)
 
 
 def test_empty_weights_mean_brysons_rule():

@@ -93,7 +93,7 @@ def test_positive_valve_voltage_raises_the_plus_edge(params):
         u = neutral(params).copy()
         u[k] += 0.2
         final = simulate(params, np.zeros(STATE_SIZE), u, 0.1, method="DOP853", rtol=1e-9, atol=1e-12).y[:, -1]
-        assert final[i_dp] > 0.5 * 0.2 * params.valve_gain  # towards K_v (u - 5 V)
+        assert final[i_dp] > 0.5 * 0.2 * params.valve_gains[k]  # towards K_v (u - 5 V)
         assert 0.01 < final[i_ang] < 0.2 and final[i_rate] > 0  # + edge raised
         other = AXIS_Y if k == 0 else AXIS_X
         assert np.all(final[list(other)] == 0.0)  # the other axis does not move
@@ -114,7 +114,7 @@ def test_valve_input_is_clipped_and_pressure_held_at_its_limit(params):
     dp = np.zeros(2)
     assert np.array_equal(pressure_rate(dp, [20.0, -3.0], params), pressure_rate(dp, [10.0, 0.0], params))
     at_limit = np.full(2, params.pressure_difference_limit)
-    strong = replace(params, valve_gain=2.0e5)  # 5 V x 2 bar/V asks for 10 bar > 6 bar limit
+    strong = params.with_valve_gains(2.0e5)  # 5 V x 2 bar/V asks for 10 bar > 6 bar limit
     assert np.array_equal(pressure_rate(at_limit, [10.0, 10.0], strong), [0.0, 0.0])
     assert np.all(pressure_rate(at_limit, [5.0, 5.0], strong) < 0)
 
@@ -249,3 +249,26 @@ def test_stacked_parameters_broadcast_per_plant(params):
     together = derivatives(states, u, both)
     assert np.allclose(together[0], derivatives(states[0], u[0], params), rtol=1e-14)
     assert np.allclose(together[1], derivatives(states[1], u[1], heavy), rtol=1e-14)
+
+
+def test_each_valve_has_its_own_gain(params):
+    """valve_gain_x drives dp_x and valve_gain_y dp_y, in the linear model, the nonlinear one and the
+    batch simulator with effects (N plants, each pair of gains its own)."""
+    from pamplate_sim.batch import BatchPlant
+    from pamplate_sim.effects import PlantEffects
+
+    unlike = params.with_valve_gains(1.0e5, 2.0e5)
+    tau = unlike.valve_time_constant
+    _, b = linear_model(unlike)
+    np.testing.assert_allclose(b[[8, 9], [0, 1]], np.array([1.0e5, 2.0e5]) / tau)
+    np.testing.assert_allclose(numerical_jacobian(unlike)[1], b, rtol=1e-6, atol=1e-6)
+    u = neutral(unlike) + 0.1
+    for states in (np.zeros(STATE_SIZE), np.zeros((3, STATE_SIZE))):  # one state, and a batch of three
+        np.testing.assert_allclose(derivatives(states, u, unlike)[..., 8:],
+                                   np.broadcast_to(np.array([1.0e4, 2.0e4]) / tau, states.shape[:-1] + (2,)))
+    np.testing.assert_allclose(pressure_rate(np.zeros(2), u, unlike), np.array([1.0e4, 2.0e4]) / tau)
+    plants = [unlike, params.with_valve_gains(3.0e5, 0.5e5)]
+    for effects in (None, PlantEffects(gain_asymmetry=0.0)):
+        batch = BatchPlant(plants, np.zeros((2, STATE_SIZE)), effects=effects)
+        np.testing.assert_allclose(batch.state_derivative(np.tile(u, (2, 1)))[:, 8:],
+                                   np.array([[1.0e4, 2.0e4], [3.0e4, 0.5e4]]) / tau, rtol=1e-12)

@@ -42,7 +42,7 @@ def test_the_compensation_is_the_steady_state_of_the_disturbances():
     held = -np.array(PARAMS.springs) * level / PARAMS.torque_gain  # [Pa] K dp = k theta
     np.testing.assert_allclose(shift[[8, 9]], held, rtol=1e-9)
     np.testing.assert_allclose(np.delete(shift, [4, 6, 8, 9]), 0.0, atol=1e-9)
-    np.testing.assert_allclose(u_shift, -offset + held / PARAMS.valve_gain, atol=1e-12)
+    np.testing.assert_allclose(u_shift, -offset + held / np.array(PARAMS.valve_gains), atol=1e-12)
 
 
 def test_a_level_offset_and_a_torque_offset_leave_no_steady_state_error():
@@ -102,7 +102,7 @@ def test_twenty_milliseconds_designed_for_survive_a_twofold_loop_gain_error():
 @pytest.mark.timeout(900)
 def test_twenty_milliseconds_and_a_twofold_valve_gain_error_on_the_nonlinear_plant():
     designed = replace(CONTROLLER, delay=LoopDelays(0.02, 0.0))
-    plants = [replace(PARAMS, valve_gain=PARAMS.valve_gain * k) for k in (2.0, 0.5)]
+    plants = [PARAMS.with_valve_gains(PARAMS.valve_gain_x * k) for k in (2.0, 0.5)]
     run = run_rig(PARAMS, designed, TOUCH, IMU, [start(0.1)] * 2, 5.0, seed=3, plant_params=plants,
                   command_delay=0.02)
     assert not run.left_plate.any()

@@ -18,6 +18,7 @@ from ros_processes import CONFIG
 from scipy.integrate import solve_ivp
 
 PARAMS = load_plant_params(CONFIG / "plant.yaml")
+KV = np.array([PARAMS.valve_gain_x, 1.3 * PARAMS.valve_gain_y])  # [Pa/V] two unlike valves: each axis its own
 HYSTERESIS, WIDTH = 1.5e4, 2.0e4  # [Pa] the top of REALISTIC's range, the simulator's default width
 PERIOD = 0.005  # [s]
 HYSTERETIC = replace(NO_COMPENSATION, hysteresis=(HYSTERESIS,) * 2, hysteresis_width=(WIDTH,) * 2)
@@ -50,7 +51,7 @@ def effective_pressure_error(opening) -> float:
     """Worst |dp - H z - design dp| [Pa] over 2 s of a wandering command on a plant with the
     hysteresis, both axes, the valves opened to ``opening(compensator, t, u)``; the design dp is
     the lag of K_v u the law's model assumes."""
-    kv, tau = PARAMS.valve_gain, PARAMS.valve_time_constant
+    kv, tau = KV, PARAMS.valve_time_constant
     compensator = HysteresisCompensator(HYSTERETIC, kv, tau)
     terms = SimpleNamespace(hysteresis_width=WIDTH)
     rng = np.random.default_rng(0)
@@ -76,7 +77,7 @@ def test_the_compensated_muscles_act_as_the_design_model_s():
 
     def static(compensator, t, u):  # H z / K_v added: the valve's lag delays it behind z
         compensator.advance(t)
-        return u + HYSTERESIS * compensator.z / PARAMS.valve_gain
+        return u + HYSTERESIS * compensator.z / KV
 
     assert exact < 0.15 * HYSTERESIS, exact  # measured 1060 Pa (the held command within a period)
     assert effective_pressure_error(static) > 0.5 * HYSTERESIS  # measured 12200 Pa
@@ -84,18 +85,18 @@ def test_the_compensated_muscles_act_as_the_design_model_s():
 
 
 def test_a_settled_pressure_is_held_and_a_saturated_hysteresis_is_offset():
-    compensator = HysteresisCompensator(HYSTERETIC, PARAMS.valve_gain, PARAMS.valve_time_constant)
+    compensator = HysteresisCompensator(HYSTERETIC, KV, PARAMS.valve_time_constant)
     compensator.sent(0.0, np.array([0.5, -0.5]))
     compensator.advance(2.0)  # 40 time constants: dp at K_v u, z 1 - exp(-K_v u / W) its way
     dp, z = compensator.dp.copy(), compensator.z.copy()
-    np.testing.assert_allclose(dp, PARAMS.valve_gain * np.array([0.5, -0.5]), rtol=1e-9)
-    np.testing.assert_allclose(z, np.array([1, -1]) * (1 - np.exp(-PARAMS.valve_gain * 0.5 / WIDTH)), rtol=1e-9)
+    np.testing.assert_allclose(dp, KV * np.array([0.5, -0.5]), rtol=1e-9)
+    np.testing.assert_allclose(z, np.array([1, -1]) * (1 - np.exp(-KV * 0.5 / WIDTH)), rtol=1e-9)
     # asked for the effective pressure it has: dp held
-    np.testing.assert_allclose(compensator.opening(2.0, (dp - HYSTERESIS * z) / PARAMS.valve_gain), [0.5, -0.5])
+    np.testing.assert_allclose(compensator.opening(2.0, (dp - HYSTERESIS * z) / KV), [0.5, -0.5])
     # z saturated and dp moving its way: z stays, H z / K_v is all there is to add
     compensator.z = np.array([1.0, -1.0])
     u = np.array([0.7, -0.7])
-    np.testing.assert_allclose(compensator.opening(2.0, u), u + HYSTERESIS * compensator.z / PARAMS.valve_gain)
+    np.testing.assert_allclose(compensator.opening(2.0, u), u + HYSTERESIS * compensator.z / KV)
 
 
 def test_a_hysteresis_without_an_inverse_is_refused():
@@ -124,11 +125,11 @@ def test_each_axis_has_its_own_dead_band_and_hysteresis():
     np.testing.assert_allclose(valve.voltage(np.array([0.3, 0.3])), [0.4, 0.3])
     compensator = HysteresisCompensator(replace(NO_COMPENSATION, hysteresis=(HYSTERESIS, 0.0),
                                                 hysteresis_width=(WIDTH,) * 2),
-                                        PARAMS.valve_gain, PARAMS.valve_time_constant)
+                                        KV, PARAMS.valve_time_constant)
     compensator.advance(0.0)
     compensator.z = np.array([1.0, 1.0])
     u = np.array([0.7, 0.7])
     # x: H z / K_v added (z saturated, dp moving its way); y: no hysteresis, the law's u as it is
-    np.testing.assert_allclose(compensator.opening(0.0, u), [0.7 + HYSTERESIS / PARAMS.valve_gain, 0.7])
+    np.testing.assert_allclose(compensator.opening(0.0, u), [0.7 + HYSTERESIS / KV[0], 0.7])
 
 

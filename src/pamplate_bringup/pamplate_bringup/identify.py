@@ -40,7 +40,7 @@ from pamplate_control.identification import (
     identify,
     plant_overlay,
 )
-from pamplate_sim.plant import SPRINGS, PlantParams, load_plant_params
+from pamplate_sim.plant import SPRINGS, VALVE_GAINS, PlantParams, load_plant_params
 from pamplate_sim.sensors import ImuConfig, load_sensor_configs
 
 from pamplate_bringup.experiment_data import ExperimentData
@@ -77,14 +77,15 @@ def _comment(name: str, estimate: Estimate) -> str:
     return f"{name} = {estimate.value:.6g} +- {estimate.std:.2g} {UNITS.get(name, '')}"
 
 
-def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], sources: list[str]) -> str:
+def overlay_text(overlay: Overlay, base: PlantParams, estimates: dict[str, dict[str, Estimate]],
+                 sources: list[str]) -> str:
     lines = [
         "# Identified by `pamplate_bringup identify` (docs/identification.md) from:",
         *(f"#   {s}" for s in sources),
         "# An overlay: pass it after config/plant.yaml. The other plant parameters are the base's.",
-        f"# valve_gain = {overlay.valve_gain.value:.6g} +- {overlay.valve_gain.std:.2g} Pa/V "
-        f"(identified loop gain / the base's, per axis: {overlay.gain_mismatch[0]:.4f}, {overlay.gain_mismatch[1]:.4f} "
-        f"of this overlay's; far from 1: the base's geometry or masses are off)",
+        *(f"# {name} = {k.value:.6g} +- {k.std:.2g} Pa/V (axis {axis}'s loop gain on the base's inertia and "
+          f"torque gain: {k.value / base_gain:.4f} of the base's, which also holds their error)"
+          for name, axis, k, base_gain in zip(VALVE_GAINS, "xy", overlay.valve_gains, base.valve_gains, strict=True)),
         f"# valve_time_constant = {overlay.valve_time_constant.value:.6g} +- {overlay.valve_time_constant.std:.2g} s",
         *(f"# muscle_stiffness_{axis} = {k.value:.6g} +- {k.std:.2g} N m/rad (from axis {axis}'s tilt_gain on the "
           "base's inertia; written as 0 if below)" for axis, k in zip("xy", overlay.muscle_stiffness, strict=True)),
@@ -93,7 +94,7 @@ def overlay_text(overlay: Overlay, estimates: dict[str, dict[str, Estimate]], so
     for axis, values in estimates.items():
         lines += [f"#   {axis}: {_comment(name, e)}" for name, e in values.items()]
     body = {"/**": {"ros__parameters": {"plant": {
-        "valve_gain": float(overlay.valve_gain.value),
+        **{name: float(getattr(overlay.params, name)) for name in VALVE_GAINS},
         "valve_time_constant": float(overlay.valve_time_constant.value),
         **{name: float(getattr(overlay.params, name)) for name in SPRINGS},
     }}}}
@@ -171,7 +172,7 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
     overlay = plant_overlay(estimates, base)
     written = Written(out / "plant.yaml", out / "controller.yaml", out / "identified.yaml",
                       out / "identification.md", overlay, estimates)
-    written.plant.write_text(overlay_text(overlay, estimates, [str(b) for b in bags]))
+    written.plant.write_text(overlay_text(overlay, base, estimates, [str(b) for b in bags]))
     written.controller.write_text(controller_text(overlay))
     written.identified.write_text(yaml.safe_dump({
         axis: {name: {"value": e.value, "std": e.std, "unit": UNITS[name]} for name, e in values.items()}
@@ -186,8 +187,9 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
         "# Identification", "",
         *(f"**Warning:** {w}" for w in warnings), "",
         "## Estimates (combined over the bags)", "", *table, "",
-        f"Overlay (`{written.plant.name}`): valve_gain {overlay.valve_gain.value:.5g} Pa/V "
-        f"(base {base_fields['valve_gain']:.5g}), valve_time_constant {overlay.valve_time_constant.value:.4g} s "
+        f"Overlay (`{written.plant.name}`): valve gains {overlay.valve_gains[0].value:.5g}, "
+        f"{overlay.valve_gains[1].value:.5g} Pa/V (base {base_fields[VALVE_GAINS[0]]:.5g}, "
+        f"{base_fields[VALVE_GAINS[1]]:.5g}), valve_time_constant {overlay.valve_time_constant.value:.4g} s "
         f"(base {base_fields['valve_time_constant']:.4g}); `{written.controller.name}`: delay.command "
         f"{max(0.0, overlay.command_delay.value) * 1e3:.2f} ms"
         + "".join(f", valve.{name} {', '.join(f'{e.value:.4g}' for e in pair)} {'V' if name == 'dead_band' else 'Pa'}"

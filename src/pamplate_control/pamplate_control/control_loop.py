@@ -140,7 +140,7 @@ class ControlLoop:
         self.config, self.use_feedforward, self.delays, self.valve = config, use_feedforward, delays, valve
         self.plate_only = plate_only
         self._hysteresis = (
-            HysteresisCompensator(valve, params.valve_gain, params.valve_time_constant)
+            HysteresisCompensator(valve, params.valve_gains, params.valve_time_constant)
             if max(valve.hysteresis) > 0 else None
         )
         self._touch, self._imu, self._references = _Samples(), _Samples(), _Samples()

@@ -486,19 +486,18 @@ def tilt_gains(params: PlantParams) -> np.ndarray:
 def loop_gains(params: PlantParams) -> np.ndarray:
     """(2,) G = theta_ddot per volt off neutral in steady state (x, y) of the linear model of ``params``."""
     a, _ = linear_model(params)
-    return np.array([a[5, 8], a[7, 9]]) * params.valve_gain
+    return np.array([a[5, 8], a[7, 9]]) * np.array(params.valve_gains)
 
 
 @dataclass(frozen=True)
 class Overlay:
     """What plant.yaml can hold of the estimates, on top of ``base``."""
 
-    params: PlantParams  # base with valve_gain, valve_time_constant and the springs identified
-    valve_gain: Estimate  # [Pa/V]
+    params: PlantParams  # base with the valve gains, valve_time_constant and the springs identified
+    valve_gains: tuple[Estimate, Estimate]  # [Pa/V] beam x's valve, beam y's
     valve_time_constant: Estimate  # [s]
     muscle_stiffness: tuple[Estimate, Estimate]  # [N m/rad] beam x's pair, beam y's
     command_delay: Estimate  # [s] for controller.yaml delay.command
-    gain_mismatch: np.ndarray  # (2,) identified G over the overlay's G, per axis (1: both axes agree)
     #: controller.yaml valve.* identified (ValveModel), per axis (x, y): dead_band [V], hysteresis and
     #: hysteresis_width [Pa]
     valve: dict[str, tuple[Estimate, Estimate]] = field(default_factory=dict)
@@ -510,10 +509,10 @@ def compensated(base: ValveCompensation, valve: dict[str, tuple[Estimate, Estima
 
 
 def valve_estimates(estimates: dict[str, dict[str, Estimate]],
-                    valve_gain: float) -> dict[str, tuple[Estimate, Estimate]]:
+                    valve_gains: tuple[float, float]) -> dict[str, tuple[Estimate, Estimate]]:
     """What controller.yaml ``valve.*`` can hold of each axis's identified dead band and
     hysteresis: the hysteresis and its width in Pa (h and w are in volts of q: times the
-    overlay's valve gain), the hysteresis where it is positive and below its width (0 otherwise:
+    axis's valve gain in the overlay), the hysteresis where it is positive and below its width (0 otherwise:
     nothing to compensate, or no inverse). Positive, not positive by twice its standard
     deviation: a hysteresis left uncompensated costs more than one compensated in excess
     (docs/control.md, session 15: plant 56's 15 kPa on x left uncompensated held the ball in a
@@ -524,20 +523,20 @@ def valve_estimates(estimates: dict[str, dict[str, Estimate]],
         valve["dead_band"] = tuple(e["dead_band"] for e in per_axis)
     if all("hysteresis" in e for e in per_axis):
         hysteresis, width = [], []
-        for e in per_axis:
+        for e, gain in zip(per_axis, valve_gains, strict=True):
             h, w = e["hysteresis"], e["hysteresis_width"]
             invertible = 0.0 < h.value < w.value
-            hysteresis.append(Estimate(h.value * valve_gain if invertible else 0.0, h.std * valve_gain))
-            width.append(Estimate(w.value * valve_gain, w.std * valve_gain))
+            hysteresis.append(Estimate(h.value * gain if invertible else 0.0, h.std * gain))
+            width.append(Estimate(w.value * gain, w.std * gain))
         valve["hysteresis"], valve["hysteresis_width"] = tuple(hysteresis), tuple(width)
     return valve
 
 
 def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) -> Overlay:
-    """plant.yaml has one valve gain and one time constant for both axes: the gain that fits
-    both loop gains best in the log (their geometric mean, the geometry of ``base`` kept:
-    J and K come from measured lengths and masses), the time constant and the delay as
-    inverse-variance means of the axes, and each axis's muscle stiffness from its own tilt gain
+    """Each axis's valve gain from its own loop gain (the geometry of ``base`` kept: J and K come
+    from measured lengths and masses, so the gain also holds the axis's error in J and K), one
+    time constant and one delay as inverse-variance means of the axes (plant.yaml and
+    controller.yaml have one of each), and each axis's muscle stiffness from its own tilt gain
     on the base's inertia (0 when it is less: the plant has no negative spring)."""
     gains = np.array([estimates[n]["loop_gain"].value for n in AXES])
     for name, gain in zip(AXES, gains, strict=True):
@@ -548,12 +547,11 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
                 f"axis {name}: the identified loop gain {gain:.4g} rad/s^2/V is not positive: the experiment "
                 f"did not move the plate as the linear model assumes (a valve dead band or muscle hysteresis as "
                 f"large as excitation.amplitude, a muscle spring the plate loop was not designed for); no overlay")
-    gain_std = np.array([estimates[n]["loop_gain"].std for n in AXES])
-    ratio = gains / loop_gains(base)
-    scale = float(np.exp(np.mean(np.log(ratio))))
-    valve_gain = Estimate(base.valve_gain * scale,
-                          base.valve_gain * scale * 0.5 * float(np.hypot(*(gain_std / gains))))
-
+    # One gain per valve: one for both (the axes' geometric mean) left each axis's design loop
+    # gain 0.68-1.50 of the plant's where the beams' inertias were off by unlike amounts (docs/control.md).
+    valve_gains = tuple(Estimate(kv * ratio, kv * ratio * estimates[n]["loop_gain"].std / gain)
+                        for n, kv, ratio, gain in zip(AXES, base.valve_gains, gains / loop_gains(base), gains,
+                                                      strict=True))
     tau, delay = (weighted_mean([estimates[n][q] for n in AXES]) for q in ("valve_time_constant", "delay"))
     springless = tilt_gains(base.with_springs(0.0))
     per_unit = tilt_gains(base.with_springs(1.0)) - springless  # [1/s^2 per N m/rad]
@@ -561,8 +559,8 @@ def plant_overlay(estimates: dict[str, dict[str, Estimate]], base: PlantParams) 
     # differ up to 2:1 (one spring for both, their mean, left designs that overshot: docs/control.md).
     stiffness = tuple(Estimate((estimates[n]["tilt_gain"].value - springless[i]) / per_unit[i],
                                estimates[n]["tilt_gain"].std / abs(per_unit[i])) for i, n in enumerate(AXES))
-    params = replace(base.with_springs(*(max(k.value, 0.0) for k in stiffness)), valve_gain=valve_gain.value,
+    kv = tuple(float(g.value) for g in valve_gains)
+    params = replace(base.with_springs(*(max(k.value, 0.0) for k in stiffness)).with_valve_gains(*kv),
                      valve_time_constant=tau.value)
-    return Overlay(params, valve_gain, tau, stiffness, delay, gains / loop_gains(params),
-                   valve_estimates(estimates, valve_gain.value))
+    return Overlay(params, valve_gains, tau, stiffness, delay, valve_estimates(estimates, kv))
 

@@ -76,12 +76,12 @@ def bouc_wen_step(z: np.ndarray, travel: np.ndarray, width: float) -> np.ndarray
 class HysteresisCompensator:
     """dp and z of both axes, followed from the commands sent as they act on the valves."""
 
-    def __init__(self, compensation: ValveCompensation, valve_gain: float, valve_time_constant: float):
+    def __init__(self, compensation: ValveCompensation, valve_gains: tuple[float, float], valve_time_constant: float):
         if not max(compensation.hysteresis) > 0:
             raise ValueError("no hysteresis to compensate (valve.hysteresis is 0)")
         self.hysteresis = np.asarray(compensation.hysteresis)
         self.width = np.asarray(compensation.hysteresis_width)
-        self.valve_gain, self.time_constant = valve_gain, valve_time_constant
+        self.valve_gain, self.time_constant = np.asarray(valve_gains, dtype=float), valve_time_constant  # [Pa/V] x, y
         self.time: float | None = None  # [s] of the model's state
         self.dp = np.zeros(2)  # [Pa]
         self.z = np.zeros(2)

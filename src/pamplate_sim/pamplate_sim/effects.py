@@ -165,8 +165,8 @@ def valve_target(u: np.ndarray, c, e: EffectTerms) -> np.ndarray:
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max) - c.valve_neutral
     opening = valve_opening(u, e.dead_band)
     span = np.maximum(c.valve_max - c.valve_neutral, c.valve_neutral - c.valve_min)
-    gain = c.valve_gain * (1.0 + e.gain_asymmetry * np.sign(opening)) * (1.0 - e.supply_drop * np.abs(u) / span)
-    return gain * opening
+    gain = (1.0 + e.gain_asymmetry * np.sign(opening)) * (1.0 - e.supply_drop * np.abs(u) / span)
+    return per_axis(c.valve_gain, u.ndim) * gain * opening
 
 
 def valve_rate(dp: np.ndarray, target: np.ndarray, c, e: EffectTerms) -> np.ndarray:
@@ -175,6 +175,12 @@ def valve_rate(dp: np.ndarray, target: np.ndarray, c, e: EffectTerms) -> np.ndar
     if e.rate_limited:  # minimum/maximum: np.clip's result at a fraction of its overhead
         rate = np.minimum(np.maximum(rate, -e.max_rate), e.max_rate)
     return held_at_limit(dp, rate, c.pressure_limit)
+
+
+def per_axis(constant: np.ndarray, ndim: int) -> np.ndarray:
+    """A per-axis plant constant (2, *param_shape) shaped to broadcast against an axis-first
+    operand of ``ndim`` dimensions, (2, ..., *param_shape)."""
+    return constant.reshape(constant.shape[:1] + (1,) * (ndim - constant.ndim) + constant.shape[1:])
 
 
 def held_at_limit(dp: np.ndarray, rate: np.ndarray, limit) -> np.ndarray:

@@ -30,7 +30,8 @@ PLANT = {
     "plant.braid_angle": Range(0.05, 1.5),  # [rad] below pi/2
     "plant.initial_contraction": Range(0.0, 0.5),  # [-] muscles contract at most 25-30 %
     "plant.lever_arm": Range(0.01, 1.0),  # [m]
-    "plant.valve_gain": Range(1e3, 1e7),  # [Pa/V] 0.01-100 bar per volt
+    "plant.valve_gain_x": Range(1e3, 1e7),  # [Pa/V] 0.01-100 bar per volt
+    "plant.valve_gain_y": Range(1e3, 1e7),  # [Pa/V]
     "plant.valve_time_constant": Range(1e-4, 10.0),  # [s] and >= 2 integration steps (simulator)
     "plant.valve_neutral_voltage": Range(-10.0, 24.0),  # [V] analogue valve inputs: 0-10 V, +-10 V, 24 V
     "plant.valve_min_voltage": Range(-10.0, 24.0),  # [V]

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from pamplate_sim.effects import held_at_limit, hysteresis_rate, muscle_torque, valve_rate, valve_target
+from pamplate_sim.effects import held_at_limit, hysteresis_rate, muscle_torque, per_axis, valve_rate, valve_target
 
 #: State vector order (the paper's Eq. 23).
 STATE_NAMES = (
@@ -70,6 +70,8 @@ AXIS_X = (0, 1, 4, 5, 8)
 AXIS_Y = (2, 3, 6, 7, 9)
 #: The muscle pairs' springs, beam x's and beam y's (each pair at its own pressure and length).
 SPRINGS = ("muscle_stiffness_x", "muscle_stiffness_y")
+#: The valves' gains, beam x's and beam y's (an identified one also holds its beam's inertia error).
+VALVE_GAINS = ("valve_gain_x", "valve_gain_y")
 
 
 def _doc(unit: str, description: str) -> dict[str, str]:
@@ -91,7 +93,10 @@ class PlantParams:
     braid_angle: float = field(metadata=_doc("rad", "alpha_0, initial braid angle of the muscle, below pi/2"))
     initial_contraction: float = field(metadata=_doc("-", "epsilon_0, initial contraction ratio, below 1"))
     lever_arm: float = field(metadata=_doc("m", "L, distance from the plate's pivot to the muscle attachment"))
-    valve_gain: float = field(metadata=_doc("Pa/V", "K_v, steady-state pressure difference per volt off neutral"))
+    valve_gain_x: float = field(
+        metadata=_doc("Pa/V", "K_v of beam x's valve, steady-state pressure difference per volt off neutral")
+    )
+    valve_gain_y: float = field(metadata=_doc("Pa/V", "K_v of beam y's valve"))
     valve_time_constant: float = field(metadata=_doc("s", "tau_v, time constant of the valve-muscle pressure lag"))
     valve_neutral_voltage: float = field(metadata=_doc("V", "valve input with the spool centred"))
     valve_min_voltage: float = field(metadata=_doc("V", "lowest valve input; lower commands are clipped"))
@@ -193,6 +198,15 @@ class PlantParams:
         return replace(self, muscle_stiffness_x=x, muscle_stiffness_y=x if y is None else y)
 
     @property
+    def valve_gains(self) -> tuple[float, float]:
+        """(K_v of beam x's valve, of beam y's) [Pa/V]."""
+        return self.valve_gain_x, self.valve_gain_y
+
+    def with_valve_gains(self, x: float, y: float | None = None) -> PlantParams:
+        """These parameters with beam x's valve gain ``x`` and beam y's ``y`` (default: ``x`` too) [Pa/V]."""
+        return replace(self, valve_gain_x=x, valve_gain_y=x if y is None else y)
+
+    @property
     def voltage_span(self) -> tuple[float, float]:
         """Largest valve-voltage excursion below and above neutral [V]."""
         return (
@@ -245,7 +259,7 @@ class _Constants:
     torque_gain: np.ndarray
     stiffness: np.ndarray  # [N m/rad] (muscle_stiffness_x, _y), shape (2, *param_shape)
     pressure_limit: np.ndarray
-    valve_gain: np.ndarray
+    valve_gain: np.ndarray  # [Pa/V] (valve_gain_x, _y), shape (2, *param_shape)
     valve_time_constant: np.ndarray
     valve_neutral: np.ndarray
     valve_min: np.ndarray
@@ -271,7 +285,7 @@ def _constants(p: PlantParams, ball: bool = True) -> _Constants:
             torque_gain=np.asarray(p.torque_gain),
             stiffness=np.asarray(p.springs, dtype=float),
             pressure_limit=np.asarray(p.pressure_difference_limit, dtype=float),
-            valve_gain=np.asarray(p.valve_gain, dtype=float),
+            valve_gain=np.asarray(p.valve_gains, dtype=float),
             valve_time_constant=np.asarray(p.valve_time_constant, dtype=float),
             valve_neutral=np.asarray(p.valve_neutral_voltage, dtype=float),
             valve_min=np.asarray(p.valve_min_voltage, dtype=float),
@@ -291,7 +305,7 @@ def _pressure_rate(dp: np.ndarray, u: np.ndarray, c: _Constants) -> np.ndarray:
     """d(dp)/dt, axis first: dp and u of shape (2, ...)."""
     # minimum/maximum, not np.clip: the same result at a fraction of the call overhead.
     u = np.minimum(np.maximum(u, c.valve_min), c.valve_max)
-    rate = (c.valve_gain * (u - c.valve_neutral) - dp) / c.valve_time_constant
+    rate = (per_axis(c.valve_gain, u.ndim) * (u - c.valve_neutral) - dp) / c.valve_time_constant
     return held_at_limit(dp, rate, c.pressure_limit)
 
 
@@ -325,12 +339,10 @@ def derivatives_axis_first(
     """
     c = _constants(p, ball)
     pos, vel, ang, rate, dp = s[0:4:2], s[1:4:2], s[4:8:2], s[5:8:2], s[8:10]
-    axes, params_shape = c.m22_centred.shape[:1], c.m22_centred.shape[1:]
-    middle = (1,) * (s.ndim - c.m22_centred.ndim)
-    m22_centred = c.m22_centred.reshape(axes + middle + params_shape)
+    m22_centred = per_axis(c.m22_centred, pos.ndim)
     held_dp = np.minimum(np.maximum(dp, -c.pressure_limit), c.pressure_limit)
     if effects is None:
-        torque, tilt = c.torque_gain * held_dp - c.stiffness.reshape(axes + middle + params_shape) * ang, ang
+        torque, tilt = c.torque_gain * held_dp - per_axis(c.stiffness, ang.ndim) * ang, ang
     else:
         z = s[10:12] if effects.hysteretic else None
         torque, tilt = muscle_torque(ang, held_dp, z, c.torque_gain, effects), ang + effects.level
@@ -396,8 +408,8 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
     mb, r, g = p.ball_mass, p.ball_radius, p.gravity
     a = np.zeros((STATE_SIZE, STATE_SIZE))
     b = np.zeros((STATE_SIZE, 2))
-    for k, (inertia, spring, (i_pos, i_vel, i_ang, i_rate, i_dp)) in enumerate(
-        zip((p.plate_inertia_x, p.plate_inertia_y), p.springs, (AXIS_X, AXIS_Y), strict=True)
+    for k, (inertia, spring, valve_gain, (i_pos, i_vel, i_ang, i_rate, i_dp)) in enumerate(
+        zip((p.plate_inertia_x, p.plate_inertia_y), p.springs, p.valve_gains, (AXIS_X, AXIS_Y), strict=True)
     ):
         a[i_pos, i_vel] = 1.0
         a[i_ang, i_rate] = 1.0
@@ -419,7 +431,7 @@ def linear_model(p: PlantParams, simplified: bool = False) -> tuple[np.ndarray, 
             for row, i_out in ((0, i_vel), (1, i_rate)):
                 a[i_out, i_pos], a[i_out, i_ang], a[i_out, i_dp] = acc[row]
         a[i_dp, i_dp] = -1.0 / p.valve_time_constant
-        b[i_dp, k] = p.valve_gain / p.valve_time_constant
+        b[i_dp, k] = valve_gain / p.valve_time_constant
     return a, b
 
 

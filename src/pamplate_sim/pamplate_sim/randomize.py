@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from pamplate_sim.effects import PlantEffects
-from pamplate_sim.plant import SPRINGS, PlantParams
+from pamplate_sim.plant import SPRINGS, VALVE_GAINS, PlantParams
 
 #: Parameters not randomised: physical constants and the valve's electrical range.
 # The muscles' springs too: the effects draw them (Tondu-Lopez from muscle_length and
@@ -24,10 +24,13 @@ FIXED = ("gravity", "valve_neutral_voltage", "valve_min_voltage", "valve_max_vol
 
 #: The plant.yaml parameters the sampler draws.
 RANDOMISED = tuple(f.name for f in fields(PlantParams) if f.name not in FIXED)
-#: A factor is drawn for each plant.yaml field, the FIXED ones too, and one for the two springs
-#: together: they were one field when the benchmark's draws were documented, and so a seed still
-#: draws the plants docs/control.md names.
-_FACTORS = tuple(f.name for f in fields(PlantParams) if f.name != SPRINGS[1])
+#: Fields drawn with another's factor: the two springs and the two valve gains were one field
+#: each when the benchmark's draws were documented, and so a seed still draws the plants
+#: docs/control.md names (the two valves, of one type, drawn alike; the axes' loop gains still
+#: differ, by their inertias).
+_SHARED = {SPRINGS[1]: SPRINGS[0], VALVE_GAINS[1]: VALVE_GAINS[0]}
+#: A factor is drawn for each plant.yaml field not _SHARED, the FIXED ones too.
+_FACTORS = tuple(f.name for f in fields(PlantParams) if f.name not in _SHARED)
 
 #: Ranges (low, high) of the effects, per axis and plant; docs/model.md says why.
 REALISTIC: dict[str, tuple[float, float]] = {
@@ -113,9 +116,9 @@ def sample_plants(
     for _ in range(n):
         # a draw that gives a muscle unable to pull (braid angle too steep) is drawn again
         while True:
-            factors = rng.uniform(1 - spread, 1 + spread, len(_FACTORS))
+            factors = dict(zip(_FACTORS, rng.uniform(1 - spread, 1 + spread, len(_FACTORS)), strict=True))
             changes = {
-                name: getattr(nominal, name) * k for name, k in zip(_FACTORS, factors, strict=True) if name not in FIXED
+                name: getattr(nominal, name) * factors[_SHARED.get(name, name)] for name in RANDOMISED
             }
             try:
                 params.append(replace(nominal, **changes))
