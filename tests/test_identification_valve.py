@@ -123,17 +123,18 @@ def test_valve_yaml_takes_each_axis_s_dead_band_and_only_a_positive_invertible_h
     def values(valve, name):
         return [e.value for e in valve[name]]
 
-    valve = valve_estimates({"x": axes(0.02, 0.10, 1e-3, 0.15), "y": axes(0.08, 0.05, 1e-3, 0.15)}, 1e5)
+    gains = (1e5, 2e5)  # [Pa/V] each axis's valve: h and w in volts of q, times its own gain
+    valve = valve_estimates({"x": axes(0.02, 0.10, 1e-3, 0.15), "y": axes(0.08, 0.05, 1e-3, 0.15)}, gains)
     assert values(valve, "dead_band") == [0.02, 0.08]
-    assert values(valve, "hysteresis") == pytest.approx([1e4, 5e3])
-    assert values(valve, "hysteresis_width") == pytest.approx([1.5e4, 1.5e4])
+    assert values(valve, "hysteresis") == pytest.approx([1e4, 1e4])
+    assert values(valve, "hysteresis_width") == pytest.approx([1.5e4, 3e4])
     # x not positive, y not below its width (no inverse): neither compensated
-    valve = valve_estimates({"x": axes(0.0, -0.002, 2e-3, 0.15), "y": axes(0.0, 0.2, 1e-3, 0.15)}, 1e5)
+    valve = valve_estimates({"x": axes(0.0, -0.002, 2e-3, 0.15), "y": axes(0.0, 0.2, 1e-3, 0.15)}, gains)
     assert values(valve, "hysteresis") == [0.0, 0.0]
     # positive by less than 2 std: compensated all the same (too little costs more than too much)
-    valve = valve_estimates({"x": axes(0.0, 0.002, 2e-3, 0.15), "y": axes(0.0, 0.002, 1e-3, 0.15)}, 1e5)
-    assert values(valve, "hysteresis") == pytest.approx([200.0, 200.0])
-    assert valve_estimates({n: {} for n in AXES}, 1e5) == {}  # the linear model: nothing to say
+    valve = valve_estimates({"x": axes(0.0, 0.002, 2e-3, 0.15), "y": axes(0.0, 0.002, 1e-3, 0.15)}, gains)
+    assert values(valve, "hysteresis") == pytest.approx([200.0, 400.0])
+    assert valve_estimates({n: {} for n in AXES}, gains) == {}  # the linear model: nothing to say
 
 
 def test_the_identify_tool_writes_the_valve_compensation(tmp_path):

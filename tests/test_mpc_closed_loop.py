@@ -46,7 +46,7 @@ def test_from_ten_centimetres_faster_than_lqr_and_within_the_plate_angle():
 
 #: +-20 % plants: each parameter alone in its weakening direction (heavier ball, weaker or
 #: slower valve, shorter lever), and all four in the strengthening one (more loop gain, less
-#: delay margin). bench/bench_mpc.py runs all eight one-at-a-time corners.
+#: delay margin). bench/bench_mpc.py runs all ten one-at-a-time corners (each valve alone).
 PERTURBED = (
     dict(ball_mass=1.2),
     dict(valve_gain_x=0.8, valve_gain_y=0.8),

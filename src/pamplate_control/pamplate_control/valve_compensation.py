@@ -81,7 +81,7 @@ class HysteresisCompensator:
             raise ValueError("no hysteresis to compensate (valve.hysteresis is 0)")
         self.hysteresis = np.asarray(compensation.hysteresis)
         self.width = np.asarray(compensation.hysteresis_width)
-        self.valve_gain, self.time_constant = np.asarray(valve_gains, dtype=float), valve_time_constant  # [Pa/V] x, y
+        self.valve_gains, self.time_constant = np.asarray(valve_gains, dtype=float), valve_time_constant  # [Pa/V] x, y
         self.time: float | None = None  # [s] of the model's state
         self.dp = np.zeros(2)  # [Pa]
         self.z = np.zeros(2)
@@ -90,7 +90,7 @@ class HysteresisCompensator:
     def advance(self, time: float) -> None:
         """The model to ``time`` under the command acting (the valve's lag, exactly)."""
         if self.time is not None and time > self.time:
-            target = self.valve_gain * self._acting
+            target = self.valve_gains * self._acting
             dp = target + (self.dp - target) * np.exp(-(time - self.time) / self.time_constant)
             self.z = bouc_wen_step(self.z, dp - self.dp, self.width)
             self.dp = dp
@@ -105,9 +105,9 @@ class HysteresisCompensator:
         u + H z / K_v."""
         self.advance(acting)
         effective = self.dp - self.hysteresis * self.z
-        push = self.valve_gain * np.asarray(u, dtype=float) - effective  # tau times its wanted rate
+        push = self.valve_gains * np.asarray(u, dtype=float) - effective  # tau times its wanted rate
         slope = np.where(push * self.z > 0, 1.0 - np.abs(self.z), 1.0) / self.width  # dz/d(dp)
-        return (self.dp + push / (1.0 - self.hysteresis * slope)) / self.valve_gain
+        return (self.dp + push / (1.0 - self.hysteresis * slope)) / self.valve_gains
 
     def sent(self, acting: float, voltage: np.ndarray) -> None:
         """``voltage`` [V off neutral] was sent and acts from ``acting`` on."""
