@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -182,15 +182,14 @@ def write_identification(bags: list[Path], out: Path, base: PlantParams, cutoff:
         if all(name in estimates[a] for a in AXES):
             x, y = (estimates[a][name] for a in AXES)
             table.append(f"| {name} | {UNITS[name]} | {x.value:.5g} ± {x.std:.2g} | {y.value:.5g} ± {y.std:.2g} |")
-    base_fields = {f.name: getattr(base, f.name) for f in fields(PlantParams)}
     text = "\n".join([
         "# Identification", "",
         *(f"**Warning:** {w}" for w in warnings), "",
         "## Estimates (combined over the bags)", "", *table, "",
         f"Overlay (`{written.plant.name}`): valve gains {overlay.valve_gains[0].value:.5g}, "
-        f"{overlay.valve_gains[1].value:.5g} Pa/V (base {base_fields[VALVE_GAINS[0]]:.5g}, "
-        f"{base_fields[VALVE_GAINS[1]]:.5g}), valve_time_constant {overlay.valve_time_constant.value:.4g} s "
-        f"(base {base_fields['valve_time_constant']:.4g}); `{written.controller.name}`: delay.command "
+        f"{overlay.valve_gains[1].value:.5g} Pa/V (base {base.valve_gain_x:.5g}, {base.valve_gain_y:.5g}), "
+        f"valve_time_constant {overlay.valve_time_constant.value:.4g} s "
+        f"(base {base.valve_time_constant:.4g}); `{written.controller.name}`: delay.command "
         f"{max(0.0, overlay.command_delay.value) * 1e3:.2f} ms"
         + "".join(f", valve.{name} {', '.join(f'{e.value:.4g}' for e in pair)} {'V' if name == 'dead_band' else 'Pa'}"
                   for name, pair in overlay.valve.items()) + ".", "",
