@@ -35,7 +35,7 @@ effects and delays) on every plant first, and designs each plant's controller on
 valve gain, valve lag, muscle stiffness and command delay identified on it
 (pamplate_control.identification, as the ``identify`` tool would from its bags); with
 ``--identify-valve`` also on the dead band and hysteresis identified on it (``identify
---dead-band --hysteresis``, from the 0.2 V PRBS of identify_plate_valve: its controller
+--dead-band --hysteresis``, from the 4-level PRBS of identify_plate_valve: its controller
 compensates those, not the fixed ones). ``--true-designs`` designs each plant's controller on
 what the plant is (:func:`true_designs`): what an identification is measured against.
 ``--only`` runs some plants of the ``--plants`` draw (named by their index in it; their
@@ -141,11 +141,12 @@ def true_designs(plants, config) -> tuple[list[PlantParams], list]:
 
 
 def scenario_excitation(name: str) -> ExcitationConfig:
-    """The PRBS of config/experiments.yaml's scenario ``name`` (its amplitude and bit period)."""
+    """The PRBS of config/experiments.yaml's scenario ``name`` (its amplitude, bit period and levels)."""
     scenario = load_scenarios(ROOT / "config" / "experiments.yaml")[name]
     controller = scenario.parameters["controller"]
     return replace(EXCITATION, amplitude=controller["excitation.amplitude"],
-                   bit_period=controller["excitation.bit_period"])
+                   bit_period=controller["excitation.bit_period"],
+                   levels=controller.get("excitation.levels", EXCITATION.levels))
 
 
 def identified(plants, effects: bool, design: PlantParams, duration: float, fallback_delay: float,

@@ -125,15 +125,17 @@ scenarios:
 
   # identify_plate for `identify --dead-band --hysteresis`: the PRBS must open the valve well past
   # its dead band and turn the hysteresis over. At 0.1 V (a dead band of up to 0.1 V) the fit
-  # could not tell the hysteresis from the loop gain on some plants (docs/identification.md). On
-  # the default simulated plant (no muscle spring) it tilts the plate to 0.14 rad, past the fit's
-  # linear range (`identify` warns); the randomised plants' springs kept theirs within it.
+  # could not tell the hysteresis from the loop gain on some plants; under one amplitude it
+  # cannot tell the dead band from the gain (the valve opens by the amplitude less the dead
+  # band), so the bits take four amplitudes, 0.075-0.3 V (docs/identification.md). On the
+  # default simulated plant (no muscle spring) it tilts the plate past the fit's linear range
+  # (`identify` warns); the randomised plants' springs keep theirs within it.
   identify_plate_valve:
     <<: *plate_identification
-    description: identify_plate with a PRBS of 0.2 V (for `identify --dead-band --hysteresis`)
+    description: identify_plate with a 4-level PRBS of up to 0.3 V (for `identify --dead-band --hysteresis`)
     parameters:
-      controller: {mode: plate, excitation.amplitude: 0.2, excitation.bit_period: 0.02, excitation.start: 1.0,
-                   delay.command: 0.01}
+      controller: {mode: plate, excitation.amplitude: 0.3, excitation.levels: 4, excitation.bit_period: 0.02,
+                   excitation.start: 1.0, delay.command: 0.01}
       simulator: {ball: false}
 
   # identify_plate on identify_mismatch's valves.

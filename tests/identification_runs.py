@@ -25,7 +25,7 @@ NOMINAL = load_plant_params(CONFIG / "plant.yaml")
 TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")
 CONTROLLER = load_controller_config(CONFIG / "controller.yaml")
 #: The excitation the identification scenarios use (config/experiments.yaml).
-EXCITATION = ExcitationConfig(amplitude=0.1, bit_period=0.02, start=0.5)
+EXCITATION = ExcitationConfig(amplitude=0.1, bit_period=0.02, start=0.5, levels=1)
 #: [s] the command delay the controller assumes while the identification runs: a guess.
 GUESSED_DELAY = 0.01
 

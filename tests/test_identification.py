@@ -71,7 +71,7 @@ def experiment(seed: int, ball: bool = True):
 
 
 def test_prbs_is_a_binary_sequence_of_the_amplitude_from_its_start():
-    config = ExcitationConfig(amplitude=0.2, bit_period=0.02, start=0.5)
+    config = ExcitationConfig(amplitude=0.2, bit_period=0.02, start=0.5, levels=1)
     t = np.arange(0, 20.0, 0.005)
     u = prbs(config, t)
     assert np.all(u[t < 0.5] == 0.0)
@@ -82,9 +82,26 @@ def test_prbs_is_a_binary_sequence_of_the_amplitude_from_its_start():
     assert abs(x.mean()) < 0.01
 
 
+def test_a_multi_level_sequence_steps_the_amplitude_and_keeps_the_binary_signs():
+    """levels > 1: each bit at one of amplitude k / levels, each level about as often, the signs
+    the binary sequence's; the levels of the two axes and of successive bits uncorrelated."""
+    binary = ExcitationConfig(amplitude=0.3, bit_period=0.02, start=0.0, levels=1)
+    t = np.arange(0, 1023 * 0.02, 0.02)  # one bit each, the whole sequence
+    u, signs = prbs(replace(binary, levels=4), t), prbs(binary, t)
+    assert np.allclose(np.unique(np.abs(u)), [0.075, 0.15, 0.225, 0.3])
+    assert np.all(np.sign(u) == np.sign(signs))
+    counts = np.unique(np.abs(u[:, 0]).round(4), return_counts=True)[1]
+    assert counts.min() > 0.8 * len(t) / 4
+    level_x, level_y = np.abs(u).T
+    assert abs(np.corrcoef(level_x, level_y)[0, 1]) < 0.1
+    assert abs(np.corrcoef(level_x[1:], level_x[:-1])[0, 1]) < 0.1
+    with pytest.raises(ValueError, match="excitation.levels must be at least 1"):
+        replace(binary, levels=0)
+
+
 def test_the_excited_law_adds_the_sequence_and_restarts_with_the_law():
     law = LqrLaw(design(NOMINAL, CONTROLLER))
-    config = ExcitationConfig(amplitude=0.3, bit_period=0.01, start=0.0)
+    config = ExcitationConfig(amplitude=0.3, bit_period=0.01, start=0.0, levels=1)
     excited = ExcitedLaw(law, config, 0.005)
     z = np.zeros(10)
     law_input = LawInput(z, z, np.zeros(2), np.zeros(2), None)

@@ -9,13 +9,13 @@ the torque ``G (q - h z)`` with z the Bouc-Wen state along q.
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import yaml
-from identification_runs import CONTROLLER, IMU, NOMINAL, excited_runs
+from identification_runs import CONTROLLER, EXCITATION, IMU, NOMINAL, excited_runs
 from pamplate_control.closed_loop import Delay
 from pamplate_control.identification import (
     AXES,
@@ -33,6 +33,8 @@ from pamplate_control.identification import (
 from pamplate_control.valve_compensation import ValveCompensation
 from pamplate_runtime.config import from_mapping
 from pamplate_sim.effects import PlantEffects, hysteresis_rate
+from pamplate_sim.randomize import sample_plants
+from ros_processes import CONFIG
 from scipy.integrate import solve_ivp
 
 BOTH = ValveModel(dead_band=True, hysteresis=True)
@@ -156,3 +158,33 @@ def test_the_identify_tool_writes_the_valve_compensation(tmp_path):
     read = from_mapping(ValveCompensation, "valve", asdict(CONTROLLER.valve) | written["valve"])
     assert asdict(read) == asdict(CONTROLLER.valve) | {k: tuple(v) for k, v in written["valve"].items()}
     assert "valve.dead_band" in (out / "identification.md").read_text()
+
+
+def test_a_multi_level_excitation_tells_the_dead_band_from_the_gain():
+    """Under a binary PRBS the valve opens by one amplitude less its dead band, so the fit trades
+    the dead band against the loop gain, and noise picks the point on that line (over the
+    robustness benchmark's 200 plants the two errors correlate at 0.77). A sequence of four
+    amplitudes opens it by four: the pair is determined. Plant 126 of the benchmark's draw (every
+    effect; x's dead band 0.020 V, y's 0.063 V), the plate held by the loop designed on
+    config/muscle_spring.yaml, 12 s, three noise seeds: the 0.2 V binary PRBS gave x 1.439 of the
+    true loop gain with a 0.077 V dead band on seed 0, 4 levels of up to 0.3 V 0.91-0.99 of it
+    and the dead bands within 7 mV (docs/identification.md)."""
+    springs = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"]
+    design = replace(NOMINAL, **springs)
+    plant = sample_plants(NOMINAL, 200, 15).take([126])
+    binary, levels = replace(EXCITATION, amplitude=0.2), replace(EXCITATION, amplitude=0.3, levels=4)
+
+    def fit(excitation, seed):
+        recorded = excited_runs(plant.params, plant.effects, Delay(plant.command_delay, plant.command_jitter), 12.0,
+                                seed, design, excitation, ball=False, imu_config=IMU)[0]
+        axes = identify(recorded.recording, start=1.0, gyro_cutoff=IMU.lowpass_cutoff, valve_model=BOTH,
+                        gyro_range=IMU.gyro_full_scale)
+        gains = np.array([axes[n].estimates["loop_gain"].value for n in AXES]) / loop_gains(plant.params[0])
+        return gains, np.array([axes[n].estimates["dead_band"].value for n in AXES]) - plant.effects.dead_band[:, 0]
+
+    gains, dead_band = fit(binary, 0)
+    assert np.abs(gains - 1).max() > 0.2 and np.abs(dead_band).max() > 0.03  # why the levels
+    for seed in range(3):
+        gains, dead_band = fit(levels, seed)
+        assert np.all(np.abs(gains - 1) < 0.12), (seed, gains)
+        assert np.all(np.abs(dead_band) < 0.015), (seed, dead_band)

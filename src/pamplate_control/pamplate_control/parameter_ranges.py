@@ -71,6 +71,7 @@ CONTROLLER = {
     "excitation.amplitude": Range(0.0, 2.0),  # [V] 0: off; 2 V accelerates the plate at ~500 rad/s^2
     "excitation.bit_period": Range(1e-3, 10.0),  # [s]
     "excitation.start": Range(0.0, 3600.0),  # [s]
+    "excitation.levels": Range(1, 64),  # [-] 1: binary
 }
 
 REFERENCE = {
