@@ -92,7 +92,7 @@
       amplitude: 0.0             # [V] PRBS of +- this added to the law's command, per axis
       bit_period: 0.02           # [s] each bit held this long (4 control periods)
       start: 1.0                 # [s] after the loop went active
-      levels: 1                  # bit amplitudes amplitude k / levels, k = 1 .. levels (1: binary)
+      levels: 1                  # each bit +- amplitude k / levels, k = 1 .. levels (1: binary)
     # Model predictive control (law: mpc, docs/control.md "MPC"): the same model, with
     # limits. Its weights are Bryson's rule on its own limits (mpc.bryson.*), tighter on
     # position than the LQR's: the plate-angle limit, not the weights, keeps it gentle.
