@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+import yaml
 from pamplate_control.closed_loop import Delay, RigRun, run_rig
 from pamplate_control.config import ControllerConfig, load_controller_config
 from pamplate_control.excitation import ExcitationConfig
@@ -26,6 +27,8 @@ TOUCH, IMU = load_sensor_configs(CONFIG / "simulator.yaml")
 CONTROLLER = load_controller_config(CONFIG / "controller.yaml")
 #: The excitation the identification scenarios use (config/experiments.yaml).
 EXCITATION = ExcitationConfig(amplitude=0.1, bit_period=0.02, start=0.5, levels=1)
+#: config/muscle_spring.yaml's plant values: the spring the randomised plants' experiments are designed on.
+SPRING_OVERLAY = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"]
 #: [s] the command delay the controller assumes while the identification runs: a guess.
 GUESSED_DELAY = 0.01
 

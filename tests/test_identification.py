@@ -28,6 +28,7 @@ from identification_runs import (
     EXCITATION,
     IMU,
     NOMINAL,
+    SPRING_OVERLAY,
     controller,
     excited_run,
     excited_runs,
@@ -51,7 +52,6 @@ from pamplate_control.identification import (
     weighted_mean,
 )
 from pamplate_control.law import LawInput, LqrLaw
-from ros_processes import CONFIG
 
 #: Seeds of plants whose experiment stays in the linear range (|theta| < 0.1 rad).
 SEEDS = (1, 3)
@@ -204,8 +204,7 @@ def test_randomised_plants_are_recovered_within_the_tolerances(seed, ball):
 
 
 #: [N m/rad] the shipped spring overlay's muscle stiffness (the Tondu-Lopez pair at mid-range).
-SPRING = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"][
-    "muscle_stiffness_x"]
+SPRING = SPRING_OVERLAY["muscle_stiffness_x"]
 
 
 def true_tilt_gains(params, ball: bool) -> np.ndarray:

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import yaml
-from identification_runs import CONTROLLER, EXCITATION, IMU, NOMINAL, excited_runs
+from identification_runs import CONTROLLER, EXCITATION, IMU, NOMINAL, SPRING_OVERLAY, excited_runs
 from pamplate_control.closed_loop import Delay
 from pamplate_control.identification import (
     AXES,
@@ -34,7 +34,6 @@ from pamplate_control.valve_compensation import ValveCompensation
 from pamplate_runtime.config import from_mapping
 from pamplate_sim.effects import PlantEffects, hysteresis_rate
 from pamplate_sim.randomize import sample_plants
-from ros_processes import CONFIG
 from scipy.integrate import solve_ivp
 
 BOTH = ValveModel(dead_band=True, hysteresis=True)
@@ -168,9 +167,8 @@ def test_a_multi_level_excitation_tells_the_dead_band_from_the_gain():
     effect; x's dead band 0.020 V, y's 0.063 V), the plate held by the loop designed on
     config/muscle_spring.yaml, 12 s, three noise seeds: the 0.2 V binary PRBS gave x 1.439 of the
     true loop gain with a 0.077 V dead band on seed 0, 4 levels of up to 0.3 V 0.91-0.99 of it
-    and the dead bands within 7 mV (docs/identification.md)."""
-    springs = yaml.safe_load((CONFIG / "muscle_spring.yaml").read_text())["/**"]["ros__parameters"]["plant"]
-    design = replace(NOMINAL, **springs)
+    and the dead bands within 13 mV (docs/identification.md)."""
+    design = replace(NOMINAL, **SPRING_OVERLAY)
     plant = sample_plants(NOMINAL, 200, 15).take([126])
     binary, levels = replace(EXCITATION, amplitude=0.2), replace(EXCITATION, amplitude=0.3, levels=4)
 

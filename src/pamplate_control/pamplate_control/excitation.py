@@ -51,8 +51,6 @@ class ExcitationConfig:
 def _sequence(levels: int) -> np.ndarray:
     """Each bit's signed amplitude over one period of the sequence, in units of ``amplitude``."""
     signs = scipy.signal.max_len_seq(SEQUENCE_BITS)[0] * 2.0 - 1.0
-    if levels == 1:
-        return signs
     return signs * np.random.default_rng(LEVELS_SEED).integers(1, levels + 1, len(signs)) / levels
 
 
