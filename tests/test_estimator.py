@@ -111,6 +111,25 @@ def test_a_late_sample_is_retrodicted():
     assert abs(right) < 0.2 * wrong, lags
 
 
+def test_a_command_acting_for_less_than_a_time_quantum_leaves_the_older_ones_in_the_retrodiction():
+    # A delay.command of whole periods (0.01 s at 200 Hz) makes a command begin to act a
+    # rounding error before the period: the newest held piece is shorter than TIME_QUANTUM.
+    # Dropping the pieces after it (as a loop that stopped at the first empty piece did) left
+    # the late samples' retrodiction without the commands: plant 156 of the 200 held a 10 mm
+    # limit cycle on the circle when designed for 14.95 ms (docs/control.md, session 27).
+    u = np.array([1.0, -0.5])
+    sample = [("gyro_y", 0.01, 0.02), ("touch_x", 0.0, 0.02)]  # 20 ms old
+    after = {}
+    for label, inputs in (("sliver", [(1e-9, u), (0.02, u)]), ("whole", [(0.02 + 1e-9, u)]),
+                          ("none", [(0.02, np.zeros(2))])):
+        kf = estimator()
+        kf.update(sample, inputs)
+        after[label] = kf.x
+    commands = np.abs(after["whole"] - after["none"]).max()
+    assert commands > 0  # the held commands matter to this update
+    np.testing.assert_allclose(after["sliver"], after["whole"], rtol=0, atol=1e-6 * commands)
+
+
 def _ignore_age(update):
     return lambda samples, inputs: update([(name, value, 0.0) for name, value, _ in samples], inputs)
 

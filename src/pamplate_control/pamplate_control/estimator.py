@@ -334,16 +334,20 @@ class KalmanEstimator:
 
     def _forced_response(self, steps: int, inputs) -> np.ndarray:
         """The state change by now that the commands held over the last ``steps`` time
-        quanta caused."""
-        response, elapsed, remaining = np.zeros(self.size), 0, steps
+        quanta caused. The pieces' ends are rounded to quanta, not their lengths: a piece
+        shorter than a quantum (a command that began to act a rounding error before now, as
+        with a delay.command of whole periods) rounds to nothing and the older ones still count."""
+        response, elapsed, end = np.zeros(self.size), 0, 0.0
         for k, (duration, u) in enumerate(inputs):
-            held = remaining if k == len(inputs) - 1 else min(round(duration / TIME_QUANTUM), remaining)
-            if held <= 0:
+            end += duration
+            reach = steps if k == len(inputs) - 1 else min(round(end / TIME_QUANTUM), steps)
+            if reach > elapsed:
+                # held over [now - reach, now - elapsed], then carried on to now
+                change = self._transition(reach - elapsed)[1] @ u
+                response += change if elapsed == 0 else self._transition(elapsed)[0] @ change
+                elapsed = reach
+            if elapsed >= steps:
                 break
-            # held over [now - elapsed - held, now - elapsed], then carried on to now
-            change = self._transition(held)[1] @ u
-            response += change if elapsed == 0 else self._transition(elapsed)[0] @ change
-            elapsed, remaining = elapsed + held, remaining - held
         return response
 
     def steady_state(self, period: float, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
