@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pamplate_control.closed_loop import run_rig
+from pamplate_control.closed_loop import Delay, run_rig
 from pamplate_control.config import load_controller_config
 from pamplate_control.failsafe import MODE_ACTIVE, MODE_FAILSAFE
 from pamplate_control.trajectories import Center, Circle, Transition
@@ -98,6 +98,25 @@ def test_stable_with_transport_delays():
     assert error(run)[run.t >= 3.0].max() < 0.005
     late = run.voltages[run.t >= 3.0, 0] - PARAMS.valve_neutral_voltage
     assert np.abs(late).max() < 2.0  # no limit cycle between the valve's end stops
+
+
+def test_a_command_delay_just_short_of_whole_periods_tracks_as_well_as_one_just_past():
+    # Designed for 9.97 ms (randomised plant 128's mean delay), a command begins to act 0.03 ms,
+    # less than the filter's time quantum, before the period two periods on; the filter must
+    # still undo the commands held over each late sample's age (docs/control.md, "A command
+    # held for less than 0.1 ms"). A delay.command of exactly 0.01 s falls either side by
+    # floating-point rounding. On this plate (a spring of 60 N m/rad, plant 128's delays)
+    # without that: 6.6 mm RMS against 0.37 mm (measured).
+    design = PARAMS.with_springs(60.0)
+    told = [replace(CONTROLLER, delay=replace(CONTROLLER.delay, command=d)) for d in (0.00997, 0.01003)]
+    circle = Circle(0.0, 0.0, 0.1, 10.0)
+    start = np.zeros(10)
+    start[[0, 2]], start[[1, 3]] = circle.sample(0.0)[:2]
+    run = run_rig(design, told, TOUCH, IMU, [start] * 2, 6.0, circle, seed=8,
+                  command_delay=Delay(0.0099, 0.0002), sensor_delay=0.0036)
+    assert not run.left_plate.any()
+    short, past = np.sqrt(np.mean(error(run)[run.t >= 2.0] ** 2, axis=0))
+    assert short < 1.5 * past + 0.5e-3, (short, past)
 
 
 def test_each_plant_runs_the_controller_given_for_it():
