@@ -27,6 +27,13 @@ def offset(x, y):
     return x0
 
 
+def on(circle):
+    """The state (10,) at the circle's start: its position and velocity."""
+    x0 = np.zeros(10)
+    x0[[0, 2]], x0[[1, 3]] = circle.sample(0.0)[:2]
+    return x0
+
+
 def error(run):
     return np.hypot(*np.moveaxis(run.states[:, :, [0, 2]] - run.references, -1, 0))
 
@@ -110,8 +117,7 @@ def test_a_command_delay_just_short_of_whole_periods_tracks_as_well_as_one_just_
     design = PARAMS.with_springs(60.0)
     told = [replace(CONTROLLER, delay=replace(CONTROLLER.delay, command=d)) for d in (0.00997, 0.01003)]
     circle = Circle(0.0, 0.0, 0.1, 10.0)
-    start = np.zeros(10)
-    start[[0, 2]], start[[1, 3]] = circle.sample(0.0)[:2]
+    start = on(circle)
     run = run_rig(design, told, TOUCH, IMU, [start] * 2, 6.0, circle, seed=8,
                   command_delay=Delay(0.0099, 0.0002), sensor_delay=0.0036)
     assert not run.left_plate.any()
@@ -142,8 +148,7 @@ def test_a_stalled_plant_process_is_ridden_out():
     gives way to neutral after the watchdog, and the loop recovers on its own. (At
     0.3 s the ball still stays on, with excursions up to about 55 mm.)"""
     circle = Circle(0.0, 0.0, 0.1, 10.0)
-    start = np.zeros(10)
-    start[[0, 2]], start[[1, 3]] = circle.sample(0.0)[:2]
+    start = on(circle)
     run = run_rig(PARAMS, CONTROLLER, TOUCH, IMU, [offset(0.0, 0.0), start] * 2, 4.0, [Center(), circle] * 2,
                   seed=4, stall=(1.5, 0.2))
     assert not run.left_plate.any()
